@@ -56,6 +56,10 @@ class BRDF:
     def eval(self, wi, wo) -> np.ndarray:
         """f_r(wi, wo) in 1/sr, shape (N, C); 0 below the horizon."""
         wi, wo, ok = frame.prepare_pair(wi, wo)
+        if ok.all():  # the common case: no gather and scatter of the valid rows
+            f = np.empty((wi.shape[0], self.channels))
+            f[...] = self._eval(wi, wo)
+            return f
         f = np.zeros((wi.shape[0], self.channels))
         if ok.any():
             f[ok] = self._eval(wi[ok], wo[ok])
@@ -64,6 +68,10 @@ class BRDF:
     def pdf(self, wi, wo) -> np.ndarray:
         """Solid-angle density (1/sr) with which ``sample(wo, .)`` returns ``wi``; (N,)."""
         wi, wo, ok = frame.prepare_pair(wi, wo)
+        if ok.all():
+            p = np.empty(wi.shape[0])
+            p[...] = self._pdf(wi, wo)
+            return p
         p = np.zeros(wi.shape[0])
         if ok.any():
             p[ok] = self._pdf(wi[ok], wo[ok])
@@ -73,16 +81,21 @@ class BRDF:
         """Draw ``wi`` for each ``wo`` from the uniforms ``u`` (N, 3)."""
         wo, u, ok = frame.prepare_sample_args(wo, u)
         n = wo.shape[0]
-        wi = np.zeros((n, 3))
-        wi[:, 2] = 1.0
-        pdf = np.zeros(n)
-        weight = np.zeros((n, self.channels))
-        if ok.any():
-            s_wi, s_pdf, s_w = self._sample(wo[ok], u[ok])
+        every = ok.all()
+        if not every:
+            wi = np.zeros((n, 3))
+            wi[:, 2] = 1.0
+            pdf = np.zeros(n)
+            weight = np.zeros((n, self.channels))
+        if every or ok.any():
+            s_wi, s_pdf, s_w = self._sample(wo, u) if every else self._sample(wo[ok], u[ok])
             good = (s_pdf > 0) & np.isfinite(s_pdf) & (s_wi[:, 2] > 0)
             good &= np.all(np.isfinite(s_w), axis=1)
             s_pdf = np.where(good, s_pdf, 0.0)
             s_w = np.where(good[:, None], s_w, 0.0)
+            if every:  # no scatter into fresh arrays: the results are the answer
+                s_wi = np.array(s_wi, dtype=np.float64)
+                return Sample(s_wi, s_pdf, np.ascontiguousarray(np.broadcast_to(s_w, (n, self.channels))))
             wi[ok] = s_wi
             pdf[ok] = s_pdf
             weight[ok] = s_w

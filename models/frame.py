@@ -23,6 +23,13 @@ def as_directions(w) -> np.ndarray:
 UNIT_TOLERANCE = 4 * np.finfo(np.float64).eps
 
 
+def _norm2(w: np.ndarray) -> np.ndarray:
+    """x^2 + y^2 + z^2 summed in that order (as the compiled kernels do, so that both
+    round alike; einsum's order depends on its SIMD lanes)."""
+    with np.errstate(over="ignore", under="ignore"):
+        return (w[:, 0] * w[:, 0] + w[:, 1] * w[:, 1]) + w[:, 2] * w[:, 2]
+
+
 def normalize(w: np.ndarray):
     """Unit vectors and a validity mask (finite and non-zero length).
 
@@ -36,11 +43,11 @@ def normalize(w: np.ndarray):
     ok = finite & (scale > 0)
     safe_scale = np.where(ok, scale, 1.0)
     ws = w / safe_scale[:, None]
-    length = np.sqrt(np.einsum("ij,ij->i", ws, ws))
+    length = np.sqrt(_norm2(ws))
     out = ws / np.where(ok, length, 1.0)[:, None]
     # Vectors that are already unit to rounding are passed through bit for bit, so that
     # normalising twice (a sampled wi handed back to eval) never moves a direction.
-    unit = ok & (np.abs(np.einsum("ij,ij->i", w, w) - 1.0) <= UNIT_TOLERANCE)
+    unit = ok & (np.abs(_norm2(w) - 1.0) <= UNIT_TOLERANCE)
     out[unit] = w[unit]
     out[~ok] = (0.0, 0.0, 1.0)
     return out, ok
@@ -50,23 +57,18 @@ def prepare_pair(wi, wo):
     """Broadcast, normalise and validate a (wi, wo) pair.
 
     Returns unit ``wi``, ``wo`` (N, 3) and a mask of pairs that are valid *and* above
-    the horizon on both sides.
+    the horizon on both sides (one compiled pass, :mod:`models.kernels.directions`; the
+    same arithmetic as :func:`normalize`).
     """
+    from .kernels import directions
+
     wi = as_directions(wi)
     wo = as_directions(wo)
-    if wi.shape[0] != wo.shape[0]:
-        if wi.shape[0] == 1:
-            wi = np.broadcast_to(wi, wo.shape)
-        elif wo.shape[0] == 1:
-            wo = np.broadcast_to(wo, wi.shape)
-        else:
-            raise ValueError(
-                f"wi and wo must have the same number of rows, got {wi.shape[0]} and {wo.shape[0]}"
-            )
-    wi, ok_i = normalize(wi)
-    wo, ok_o = normalize(wo)
-    ok = ok_i & ok_o & (wi[:, 2] > 0) & (wo[:, 2] > 0)
-    return wi, wo, ok
+    if wi.shape[0] != wo.shape[0] and 1 not in (wi.shape[0], wo.shape[0]):
+        raise ValueError(
+            f"wi and wo must have the same number of rows, got {wi.shape[0]} and {wo.shape[0]}"
+        )
+    return directions.prepare_pair(wi, wo)
 
 
 def prepare_sample_args(wo, u):
@@ -74,26 +76,19 @@ def prepare_sample_args(wo, u):
 
     Uniforms are clamped into [0, 1); rows with non-finite ``u`` are invalid.
     """
+    from .kernels import directions
+
     wo = as_directions(wo)
     u = np.asarray(u, dtype=np.float64)
     if u.ndim == 1:
         u = u[None, :]
     if u.ndim != 2 or u.shape[1] != 3:
         raise ValueError(f"u must have shape (N, 3) or (3,), got {u.shape}")
-    if wo.shape[0] != u.shape[0]:
-        if wo.shape[0] == 1:
-            wo = np.broadcast_to(wo, (u.shape[0], 3))
-        elif u.shape[0] == 1:
-            u = np.broadcast_to(u, (wo.shape[0], 3))
-        else:
-            raise ValueError(
-                f"wo and u must have the same number of rows, got {wo.shape[0]} and {u.shape[0]}"
-            )
-    wo, ok = normalize(wo)
-    u_ok = np.all(np.isfinite(u), axis=1)
-    u = np.clip(np.where(u_ok[:, None], u, 0.0), 0.0, np.nextafter(1.0, 0.0))
-    ok &= u_ok & (wo[:, 2] > 0)
-    return wo, u, ok
+    if wo.shape[0] != u.shape[0] and 1 not in (wo.shape[0], u.shape[0]):
+        raise ValueError(
+            f"wo and u must have the same number of rows, got {wo.shape[0]} and {u.shape[0]}"
+        )
+    return directions.prepare_sample_args(wo, u)
 
 
 def cos_theta(w):

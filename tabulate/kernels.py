@@ -240,7 +240,7 @@ def eval_directions(wi, wo, values, packed, sqrt_map, nearest):
 # theta_h = 0 and turns phi_d by an arbitrary phi_h, unlike models.halfdiff
 @njit(parallel=True, cache=True)
 def _eval_linear(wi, wo, packed, sqrt_map):
-    n = max(wi.shape[0], wo.shape[0])
+    n = wo.shape[0] if wi.shape[0] == 1 else wi.shape[0]  # a one-row side broadcasts
     out = np.zeros((n, packed.shape[3] // 2))
     si = 0 if wi.shape[0] == 1 else 1  # row strides: 0 broadcasts a single direction
     so = 0 if wo.shape[0] == 1 else 1
@@ -257,7 +257,7 @@ def _eval_linear(wi, wo, packed, sqrt_map):
 
 @njit(parallel=True, cache=True)
 def _eval_nearest(wi, wo, values, sqrt_map):
-    n = max(wi.shape[0], wo.shape[0])
+    n = wo.shape[0] if wi.shape[0] == 1 else wi.shape[0]  # a one-row side broadcasts
     out = np.zeros((n, values.shape[3]))
     si = 0 if wi.shape[0] == 1 else 1
     so = 0 if wo.shape[0] == 1 else 1

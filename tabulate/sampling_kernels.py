@@ -301,7 +301,7 @@ def sample_directions(wo, u, nodes, vnodes, F, C, M, GV, GP, eps, values, packed
     Invalid ``wo`` (not finite, zero, at or below the horizon) or ``u`` (not finite) and
     failed samples give wi = +z, pdf 0, weight 0.
     """
-    n = max(wo.shape[0], u.shape[0])
+    n = u.shape[0] if wo.shape[0] == 1 else wo.shape[0]  # a one-row side broadcasts
     nc = values.shape[3]
     wi = np.zeros((n, 3))
     pdf = np.zeros(n)
@@ -386,7 +386,7 @@ def sample_directions(wo, u, nodes, vnodes, F, C, M, GV, GP, eps, values, packed
 def pdf_directions(wi, wo, nodes, vnodes, F, eps, values, packed, sqrt_map, nearest):
     """The density of :func:`sample_directions` at each (raw) pair; (N,), 0 where invalid,
     below the horizon, or where the table has no measured value."""
-    n = max(wi.shape[0], wo.shape[0])
+    n = wo.shape[0] if wi.shape[0] == 1 else wi.shape[0]  # a one-row side broadcasts
     out = np.zeros(n)
     si = 0 if wi.shape[0] == 1 else 1
     so = 0 if wo.shape[0] == 1 else 1

@@ -234,3 +234,16 @@ def test_backends_agree(case):
     np.testing.assert_allclose(s.wi[ok], r.wi[ok], rtol=0, atol=1e-9)
     np.testing.assert_allclose(s.pdf, r.pdf, rtol=1e-8, atol=1e-300)
     np.testing.assert_allclose(s.weight, r.weight, rtol=1e-8, atol=1e-300)
+
+
+@pytest.mark.parametrize("case", CASE_PARAMS)
+def test_empty_batches_broadcast_against_one_row(case):
+    """A one-row side broadcasts to the other's row count, zero rows included."""
+    b = build(case)
+    c = b.channels
+    none, one = np.zeros((0, 3)), np.array([[0.1, 0.2, 0.9]])
+    assert b.eval(none, one).shape == (0, c) and b.eval(one, none).shape == (0, c)
+    assert b.pdf(none, one).shape == (0,) and b.pdf(one, none).shape == (0,)
+    for s in (b.sample(none, [[0.5, 0.5, 0.5]]), b.sample(one, np.zeros((0, 3)))):
+        assert s.wi.shape == (0, 3) and s.pdf.shape == (0,) and s.weight.shape == (0, c)
+    assert b.eval(one, np.repeat(one, 4, axis=0)).shape == (4, c)
