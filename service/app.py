@@ -18,6 +18,7 @@ from fastapi import FastAPI
 
 from . import errors, uploads
 from .catalog import Catalog, CatalogFileError, read_document
+from .fastpath import QueryFastPath
 from .metrics import Metrics, MetricsMiddleware
 from .routers import health, materials, models, queries, scenes, tables
 from .routers.scenes import scene_wavelengths
@@ -78,7 +79,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         finally:
             app.state.data_dir.remove_scratch()
 
-    app = FastAPI(title="BRDF service", version="1",
+    app = _ServiceApp(title="BRDF service", version="1",
                   description=DESCRIPTION,
                   lifespan=lifespan)
     app.state.settings = settings
@@ -93,6 +94,17 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     for module in (health, models, materials, queries, tables, scenes):
         app.include_router(module.router)
     return app
+
+
+class _ServiceApp(FastAPI):
+    """FastAPI with the query fast path (:mod:`service.fastpath`) in front of its stack
+    (``fast_path = False`` before the first request leaves it out: the tests compare both)."""
+
+    fast_path = True
+
+    def build_middleware_stack(self):
+        stack = super().build_middleware_stack()
+        return QueryFastPath(stack, self) if self.fast_path else stack
 
 
 def _prepare_startup_scene(app: FastAPI, scene: SceneRequest) -> None:

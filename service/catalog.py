@@ -341,6 +341,16 @@ class Catalog:
                 self._loaded.move_to_end(material_id)
         return brdf
 
+    def loaded(self, material_id: str):
+        """The BRDF of a material if it is built already (counting the use), else None;
+        never builds, so it never blocks for long."""
+        brdf = self.entry(material_id).brdf
+        if brdf is not None:
+            with self._lock:
+                if material_id in self._loaded:
+                    self._loaded.move_to_end(material_id)
+        return brdf
+
     def _build(self, entry: Entry, register: bool = True) -> None:
         spec = entry.active_spec or entry.spec
         t0 = time.perf_counter()

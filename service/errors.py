@@ -2,6 +2,7 @@
 
 * ``ValueError`` from the model layer (bad spec, bad shapes) -> 422 with its message;
 * malformed binary bodies and JSON syntax -> 400; batches or bodies over a limit -> 413;
+* a Content-Type that is neither JSON nor binary rows -> 415;
 * unknown material -> 404; an id already taken, or deleting a catalog material -> 409;
 * anything else -> 500 with a generic message (the traceback goes to the log only).
 """
@@ -19,6 +20,7 @@ from pydantic import ValidationError
 from .catalog import CatalogFileError, Conflict, MaterialNotFound
 from .codec import BatchTooLarge, CodecError
 from .deps import BodyTooLarge
+from .query import UnsupportedMedia
 
 log = logging.getLogger("service")
 
@@ -31,42 +33,34 @@ def validation_detail(e: ValidationError) -> list:
     return jsonable_encoder(e.errors(include_url=False, include_context=False, include_input=False))
 
 
+#: exceptions that are the client's fault and their status, most specific first
+CLIENT_ERRORS = ((MaterialNotFound, 404), (Conflict, 409), (ValidationError, 422),
+                 (json.JSONDecodeError, 400), (CodecError, 400), (UnsupportedMedia, 415),
+                 (CatalogFileError, 422), (BatchTooLarge, 413), (BodyTooLarge, 413), (ValueError, 422))
+
+
+def client_error(e: BaseException) -> tuple[int, object] | None:
+    """(status, detail) of an exception that is the client's fault, None for anything else.
+
+    The handlers :func:`install` registers answer with it, and so does the fast path
+    (:mod:`service.fastpath`)."""
+    for kind, status in CLIENT_ERRORS:
+        if isinstance(e, kind):
+            if isinstance(e, ValidationError):
+                return status, validation_detail(e)
+            if isinstance(e, json.JSONDecodeError):
+                return status, f"body is not valid JSON: {e}"
+            return status, str(e)
+    return None
+
+
 def install(app: FastAPI) -> None:
-    @app.exception_handler(MaterialNotFound)
-    async def _not_found(request: Request, e: MaterialNotFound):
-        return _answer(404, str(e))
+    async def _client_error(request: Request, e: Exception):
+        status, detail = client_error(e)
+        return _answer(status, detail)
 
-    @app.exception_handler(Conflict)
-    async def _conflict(request: Request, e: Conflict):
-        return _answer(409, str(e))
-
-    @app.exception_handler(ValidationError)
-    async def _invalid(request: Request, e: ValidationError):
-        return _answer(422, validation_detail(e))
-
-    @app.exception_handler(json.JSONDecodeError)
-    async def _bad_json(request: Request, e: json.JSONDecodeError):
-        return _answer(400, f"body is not valid JSON: {e}")
-
-    @app.exception_handler(CodecError)
-    async def _bad_binary(request: Request, e: CodecError):
-        return _answer(400, str(e))
-
-    @app.exception_handler(CatalogFileError)
-    async def _bad_file(request: Request, e: CatalogFileError):
-        return _answer(422, str(e))
-
-    @app.exception_handler(BatchTooLarge)
-    async def _batch(request: Request, e: BatchTooLarge):
-        return _answer(413, str(e))
-
-    @app.exception_handler(BodyTooLarge)
-    async def _body(request: Request, e: BodyTooLarge):
-        return _answer(413, str(e))
-
-    @app.exception_handler(ValueError)
-    async def _value(request: Request, e: ValueError):
-        return _answer(422, str(e))
+    for kind, _ in CLIENT_ERRORS:
+        app.add_exception_handler(kind, _client_error)
 
     @app.exception_handler(Exception)
     async def _unexpected(request: Request, e: Exception):  # pragma: no cover - a bug if reached

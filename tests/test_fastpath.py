@@ -1,0 +1,167 @@
+"""The query fast path (service.fastpath) against FastAPI's own routes as the reference:
+the same requests to an app without the fast path must get the same status, body and
+shape headers; plus what only the fast path does (inline small batches of a warm
+material, metrics, disconnects)."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+from service import fastpath
+from service.app import create_app
+from service.catalog import Catalog
+from service.deps import get_catalog, get_settings
+from service.settings import Settings
+
+OCTET = {"Content-Type": "application/octet-stream"}
+JSON = {"Content-Type": "application/json"}
+
+
+def _catalog():
+    return Catalog([
+        {"id": "white", "spec": {"model": "lambert", "albedo": 0.8}},
+        {"id": "ggx", "spec": {"model": "microfacet", "distribution": "ggx", "alpha": 0.3, "ior": "Au"}},
+    ])
+
+
+def _client(fast: bool, max_batch: int = 64) -> TestClient:
+    settings = Settings(builtin=False, max_batch=max_batch, max_json_mb=0.01)
+    catalog = _catalog()
+    app = create_app(Settings(builtin=False))
+    app.fast_path = fast
+    app.dependency_overrides[get_settings] = lambda: settings
+    app.dependency_overrides[get_catalog] = lambda: catalog
+    app.state.catalog = catalog
+    return TestClient(app)
+
+
+def _rows(rng, n, cols=6):
+    a = rng.normal(size=(n, cols))
+    a[:, 2] = np.abs(a[:, 2])
+    a[:, 5] = np.abs(a[:, 5]) if cols == 6 else a[:, 5]
+    return a.astype("<f4")
+
+
+def _requests():
+    rng = np.random.default_rng(3)
+    one = {"wi": [[0.3, 0.1, 0.9]], "wo": [[-0.2, 0.4, 0.8]]}
+    uni = np.concatenate([_rows(rng, 9)[:, :3], rng.random((9, 3)).astype("<f4")], axis=1)
+    reqs = []
+    for mat in ("white", "ggx", "nope", "bad id!", "x" * 65):
+        for op in ("eval", "pdf"):
+            reqs += [(mat, op, "", _rows(rng, 7).tobytes(), OCTET),
+                     (mat, op, "", json.dumps(one).encode(), JSON)]
+        reqs += [(mat, "sample", "", uni.tobytes(), OCTET),
+                 (mat, "sample", "", json.dumps({"wo": [[0, 0.2, 1]], "seed": 5, "count": 3}).encode(), JSON)]
+    bad = [
+        ("ggx", "eval", "cosine=true", _rows(rng, 5).tobytes(), OCTET),
+        ("ggx", "eval", "cosine=FALSE", json.dumps(one).encode(), JSON),
+        ("ggx", "eval", "cosine=maybe", json.dumps(one).encode(), JSON),
+        ("ggx", "eval", "cosine=1&cosine=0", json.dumps(one).encode(), JSON),
+        ("ggx", "eval", "other=1", json.dumps(one).encode(), JSON),
+        ("ggx", "pdf", "cosine=true", json.dumps(one).encode(), JSON),
+        ("ggx", "eval", "", b"\x00" * 25, OCTET),                       # not whole rows
+        ("ggx", "eval", "", _rows(rng, 65).tobytes(), OCTET),           # over max_batch
+        ("ggx", "eval", "", b"{", JSON),                                # JSON syntax
+        ("ggx", "eval", "", json.dumps({"wi": [[0, 0, 1]]}).encode(), JSON),
+        ("ggx", "eval", "", json.dumps({**one, "extra": 1}).encode(), JSON),
+        ("ggx", "eval", "", json.dumps({"wi": [[0, 0, 1]] * 2, "wo": [[0, 0, 1]] * 3}).encode(), JSON),
+        ("ggx", "eval", "", b"x" * 20000, JSON),                        # over max_json_mb
+        ("ggx", "eval", "", b"x", {"Content-Type": "text/plain"}),
+        ("ggx", "eval", "", json.dumps(one).encode(), {"Content-Type": "application/json; charset=utf-8"}),
+        ("ggx", "eval", "", json.dumps(one).encode(), {}),
+        ("ggx", "sample", "", json.dumps({"wo": [[0, 0, 1]] * 2, "seed": 1, "count": 3}).encode(), JSON),
+        ("ggx", "sample", "", json.dumps({"wo": [[0, 0, 1]], "seed": 1, "count": 65}).encode(), JSON),
+        ("ggx", "sample", "", json.dumps({"wo": [[0, 0, 1]], "u": [[0.5, 0.5, 0.5]], "seed": 1}).encode(), JSON),
+        ("ggx", "eval", "", np.array([[np.nan, 0, 1, 0, 0, 1], [0, 0, 0, 0, 0, 1]], "<f4").tobytes(), OCTET),
+    ]
+    return reqs + bad
+
+
+@pytest.mark.parametrize("repeat", [1, 2])  # the second round runs inline (warm, small)
+def test_fast_path_answers_like_fastapi_routes(repeat):
+    with _client(True) as fast, _client(False) as ref:
+        for _ in range(repeat):
+            for mat, op, q, body, headers in _requests():
+                url = f"/v1/materials/{mat}/{op}" + (f"?{q}" if q else "")
+                a = fast.post(url, content=body, headers=headers)
+                b = ref.post(url, content=body, headers=headers)
+                where = f"{url} {headers} {body[:40]!r}"
+                assert a.status_code == b.status_code, where
+                assert a.headers.get("content-type") == b.headers.get("content-type"), where
+                assert a.headers.get("x-count") == b.headers.get("x-count"), where
+                assert a.headers.get("x-channels") == b.headers.get("x-channels"), where
+                assert a.content == b.content, where
+
+
+def test_unlisted_methods_and_paths_reach_fastapi():
+    with _client(True) as c:
+        assert c.get("/v1/materials/white/eval").status_code == 405
+        assert c.post("/v1/materials/white/evaluate", json={}).status_code == 404
+        assert c.get("/healthz").json() == {"status": "ok"}
+
+
+def test_first_use_and_large_batches_run_in_the_pool_small_warm_ones_inline(monkeypatch):
+    calls = []
+    real = fastpath.run_in_threadpool
+
+    async def counting(fn, *a, **kw):
+        calls.append(fn)
+        return await real(fn, *a, **kw)
+
+    monkeypatch.setattr(fastpath, "run_in_threadpool", counting)
+    rng = np.random.default_rng(0)
+    with _client(True, max_batch=1000) as c:
+        small = _rows(rng, 4).tobytes()
+        c.post("/v1/materials/ggx/eval", content=small, headers=OCTET)
+        assert len(calls) == 1  # first use: pool
+        c.post("/v1/materials/ggx/eval", content=small, headers=OCTET)
+        assert len(calls) == 1  # warm and small: inline
+        c.post("/v1/materials/ggx/pdf", content=small, headers=OCTET)
+        assert len(calls) == 2  # another operation's first use: pool
+        c.post("/v1/materials/ggx/eval", content=_rows(rng, fastpath.INLINE_ROWS + 1).tobytes(), headers=OCTET)
+        assert len(calls) == 3  # more than INLINE_ROWS: pool
+        c.post("/v1/materials/ggx/sample", content=json.dumps({"wo": [[0, 0, 1]], "seed": 1, "count": 2}), headers=JSON)
+        c.post("/v1/materials/ggx/sample", content=json.dumps({"wo": [[0, 0, 1]], "seed": 1, "count": 2}), headers=JSON)
+        assert len(calls) == 5  # JSON sample with a count never runs inline
+
+
+def test_fast_path_requests_are_counted_in_metrics():
+    with _client(True) as c:
+        for _ in range(3):
+            c.post("/v1/materials/white/eval", json={"wi": [[0, 0, 1]] * 2, "wo": [[0, 0, 1]] * 2})
+        c.post("/v1/materials/nope/pdf", json={"wi": [[0, 0, 1]], "wo": [[0, 0, 1]]})
+        text = c.get("/metrics").text
+    assert 'brdf_http_requests_total{route="/v1/materials/{material_id}/eval",method="POST",status="200"} 3' in text
+    assert 'brdf_http_requests_total{route="/v1/materials/{material_id}/pdf",method="POST",status="404"} 1' in text
+    assert 'brdf_queries_total{op="eval"} 6' in text
+
+
+def test_a_client_leaving_mid_body_gets_no_answer_and_breaks_nothing():
+    app = create_app(Settings(builtin=False))
+    app.state.catalog = _catalog()
+    sent = []
+
+    async def run():
+        messages = iter([{"type": "http.request", "body": b"\x00" * 24, "more_body": True},
+                         {"type": "http.disconnect"}])
+
+        async def receive():
+            return next(messages)
+
+        async def send(m):
+            sent.append(m)
+
+        scope = {"type": "http", "asgi": {"version": "3.0"}, "http_version": "1.1", "method": "POST",
+                 "scheme": "http", "path": "/v1/materials/white/eval", "raw_path": b"/v1/materials/white/eval",
+                 "query_string": b"", "root_path": "", "headers": [(b"content-type", b"application/octet-stream")],
+                 "client": ("127.0.0.1", 1), "server": ("127.0.0.1", 80)}
+        await app(scope, receive, send)
+
+    asyncio.run(run())
+    assert sent == []
