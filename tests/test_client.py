@@ -159,3 +159,21 @@ def test_two_workers_answer_alike(tmp_path, rng):
         for _ in range(4):
             with Client(server.url) as c, pytest.raises(NotFoundError):
                 c.eval("made", [0, 0, 1], [0, 0, 1])
+
+
+def test_queries_survive_a_server_restart_and_fail_cleanly_when_it_is_gone(tmp_path, rng):
+    """Queries reuse one kept-alive connection; when the server behind it restarts, the
+    stale connection is dropped and the query sent again; with no server at all the
+    client raises TransportError after its retries."""
+    catalog = tmp_path / "catalog.json"
+    catalog.write_text(json.dumps([{"id": "rgb", "spec": {"model": "lambert", "albedo": ALBEDO.tolist()}}]))
+    port = free_port()
+    wi, wo = hemisphere(rng, 10), hemisphere(rng, 10)
+    args = ["--no-builtin", "--catalog", str(catalog)]
+    with Client(f"http://127.0.0.1:{port}", retries=3, timeout=10) as c:
+        for _ in range(2):
+            with running_server(args, port=port, timeout=90, env={"BRDF_DATA_DIR": str(tmp_path)}):
+                np.testing.assert_allclose(c.eval("rgb", wi, wo), np.broadcast_to(ALBEDO / np.pi, (10, 3)), rtol=1e-6)
+                np.testing.assert_allclose(c.eval("rgb", wi, wo), np.broadcast_to(ALBEDO / np.pi, (10, 3)), rtol=1e-6)
+        with pytest.raises(TransportError):
+            c.eval("rgb", wi, wo)

@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import time
+from urllib.parse import urlencode
 
 import httpx
 
 from . import _common as common
 from . import wire
-from .errors import TransportError
+from ._lean import RETRYABLE, QueryTransport
+from .errors import TransportError, from_answer
 
 #: errors after which a request is sent again (connection refused or dropped)
 _RETRYABLE = (httpx.ConnectError, httpx.ConnectTimeout, httpx.RemoteProtocolError, httpx.ReadError,
@@ -16,7 +18,8 @@ _RETRYABLE = (httpx.ConnectError, httpx.ConnectTimeout, httpx.RemoteProtocolErro
 
 
 class Client:
-    """Blocking client; one connection pool reused for every call.
+    """Blocking client: queries on a lean kept-alive connection per thread
+    (:mod:`brdf_client._lean`), catalog calls on one reused httpx connection pool.
 
     Parameters
     ----------
@@ -31,8 +34,10 @@ class Client:
                  chunk_rows: int = wire.DEFAULT_CHUNK):
         self.retries, self.chunk_rows = int(retries), int(chunk_rows)
         self._http = httpx.Client(base_url=url.rstrip("/"), headers=common.headers(token), timeout=timeout)
+        self._queries = QueryTransport(url.rstrip("/"), common.headers(token), timeout)
 
     def close(self) -> None:
+        self._queries.close()
         self._http.close()
 
     def __enter__(self):
@@ -53,14 +58,31 @@ class Client:
                 time.sleep(common.BACKOFF_S * 2**attempt)
                 attempt += 1
 
+    def _post_rows(self, path: str, body: bytes):
+        """One binary query on the lean transport, retried after connection errors."""
+        attempt = 0
+        while True:
+            try:
+                status, headers, content = self._queries.post(path, body, {"Content-Type": wire.MEDIA_TYPE})
+                break
+            except TimeoutError as e:
+                raise TransportError(f"POST {path}: {e!r}") from e
+            except (RETRYABLE + (OSError,)) as e:
+                if attempt >= self.retries:
+                    raise TransportError(f"POST {path}: {e!r}") from e
+                time.sleep(common.BACKOFF_S * 2**attempt)
+                attempt += 1
+        if status >= 400:
+            raise from_answer(status, content, "POST", path.split("?")[0])
+        return headers, content
+
     def _query(self, op: str, material: str, a, b, params=None):
         rows = common.query_rows(op, a, b)
-        path = common.query_path(material, op)
+        path = common.query_path(material, op) + (f"?{urlencode(params)}" if params else "")
         parts = []
         for chunk in wire.chunks(rows, self.chunk_rows) if len(rows) else [rows]:
-            r = self._request("POST", path, content=chunk.tobytes(), params=params,
-                              headers={"Content-Type": wire.MEDIA_TYPE})
-            parts.append(wire.unpack(op, r.content, r.headers, len(chunk)))
+            headers, content = self._post_rows(path, chunk.tobytes())
+            parts.append(wire.unpack(op, content, headers, len(chunk)))
         return wire.finish(op, wire.join(parts))
 
     # -- queries (binary transport) ----------------------------------------------------

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 
 class BRDFError(Exception):
     """Base class of every error the client raises."""
@@ -23,10 +25,19 @@ class NotFoundError(APIError):
     """404: no such material."""
 
 
-def from_response(response) -> APIError:
+def from_answer(status: int, content: bytes, method: str = "", path: str = "") -> APIError:
+    """The error of an answer with ``status`` >= 400 and body ``content``."""
+    text = content.decode("utf-8", "replace")
     try:
-        detail = response.json().get("detail", response.text)
+        body = json.loads(text)
+        detail = body.get("detail", text) if isinstance(body, dict) else text
     except ValueError:
-        detail = response.text
-    cls = NotFoundError if response.status_code == 404 else APIError
-    return cls(response.status_code, detail, response.request.method, response.request.url.path)
+        detail = text
+    cls = NotFoundError if status == 404 else APIError
+    return cls(status, detail, method, path)
+
+
+def from_response(response) -> APIError:
+    """The error of an httpx response."""
+    return from_answer(response.status_code, response.content, response.request.method,
+                       response.request.url.path)
