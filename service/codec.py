@@ -34,8 +34,18 @@ def check_rows(n: int, max_rows: int) -> None:
         raise BatchTooLarge(f"batch of {n} rows exceeds the limit of {max_rows} rows (BRDF_MAX_BATCH)")
 
 
-def decode_rows(body: bytes, columns: int = ROW_COLUMNS, max_rows: int | None = None) -> np.ndarray:
-    """Parse a body of float32 rows into a float64 ``(N, columns)`` array."""
+def decode_pairs(body: bytes, max_rows: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """A body of 6-column rows as two C-contiguous float64 ``(N, 3)`` arrays (columns 0-2
+    and 3-5), converted in one pass each: what the model kernels take without a copy."""
+    raw = _rows32(body, ROW_COLUMNS, max_rows)
+    a = np.empty((raw.shape[0], 3))
+    b = np.empty((raw.shape[0], 3))
+    a[...] = raw[:, :3]
+    b[...] = raw[:, 3:]
+    return a, b
+
+
+def _rows32(body: bytes, columns: int, max_rows: int | None) -> np.ndarray:
     row_bytes = columns * _F32.itemsize
     if len(body) % row_bytes:
         raise CodecError(
@@ -45,15 +55,23 @@ def decode_rows(body: bytes, columns: int = ROW_COLUMNS, max_rows: int | None = 
     n = len(body) // row_bytes
     if max_rows is not None:
         check_rows(n, max_rows)
-    return np.frombuffer(body, dtype=_F32).reshape(n, columns).astype(np.float64)
+    return np.frombuffer(body, dtype=_F32).reshape(n, columns)
 
 
 def encode_rows(*columns: np.ndarray) -> bytes:
-    """Pack arrays of shape (N,) or (N, k) side by side into float32 rows."""
-    parts = [np.asarray(c, dtype=np.float64) for c in columns]
+    """Pack arrays of shape (N,) or (N, k) side by side into float32 rows (one cast pass
+    into the answer, then the clip in float32: a value beyond float32 becomes its max)."""
+    parts = [np.asarray(c) for c in columns]
     parts = [p[:, None] if p.ndim == 1 else p for p in parts]
-    out = np.concatenate(parts, axis=1) if len(parts) > 1 else parts[0]
-    return np.clip(out, -_F32_MAX, _F32_MAX).astype(_F32).tobytes()
+    n = parts[0].shape[0]
+    out = np.empty((n, sum(p.shape[1] for p in parts)), dtype=_F32)
+    start = 0
+    with np.errstate(over="ignore"):
+        for p in parts:
+            out[:, start:start + p.shape[1]] = p
+            start += p.shape[1]
+    np.clip(out, -_F32_MAX, _F32_MAX, out=out)
+    return out.tobytes()
 
 
 def headers(count: int, channels: int) -> dict[str, str]:

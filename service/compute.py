@@ -35,21 +35,6 @@ def eval_pairs(brdf, wi, wo, cosine: bool = False) -> np.ndarray:
     return f
 
 
-def eval_rows(brdf, rows: np.ndarray, cosine: bool = False) -> np.ndarray:
-    """eval of binary rows ``wi.xyz, wo.xyz``."""
-    return eval_pairs(brdf, rows[:, :3], rows[:, 3:6], cosine)
-
-
-def pdf_rows(brdf, rows: np.ndarray) -> np.ndarray:
-    """pdf of binary rows ``wi.xyz, wo.xyz``, (N,)."""
-    return brdf.pdf(rows[:, :3], rows[:, 3:6])
-
-
-def sample_rows(brdf, rows: np.ndarray):
-    """sample of binary rows ``wo.xyz, u0, u1, u2`` -> ``Sample(wi, pdf, weight)``."""
-    return brdf.sample(rows[:, :3], rows[:, 3:6])
-
-
 def uniforms(seed: int, count: int) -> np.ndarray:
     """``count`` uniform triples in [0, 1) from a seeded generator (PCG64)."""
     return np.random.default_rng(seed).random((count, 3))

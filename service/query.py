@@ -62,14 +62,14 @@ def answer(op: str, brdf, kind: str, body: bytes, max_batch: int, cosine: bool =
     (400) or ``codec.BatchTooLarge`` (413) for bad input.
     """
     if kind == "binary":
-        rows = codec.decode_rows(body, codec.ROW_COLUMNS, max_batch)
+        a, b = codec.decode_pairs(body, max_batch)  # wi, wo (eval, pdf) or wo, u (sample)
         if op == "eval":
-            f = compute.eval_rows(brdf, rows, cosine)
+            f = compute.eval_pairs(brdf, a, b, cosine)
             return codec.encode_rows(f), len(f), codec.headers(len(f), f.shape[1])
         if op == "pdf":
-            p = compute.pdf_rows(brdf, rows)
+            p = brdf.pdf(a, b)
             return codec.encode_rows(p), len(p), codec.headers(len(p), 1)
-        s = compute.sample_rows(brdf, rows)
+        s = brdf.sample(a, b)
         return (codec.encode_rows(s.wi, s.pdf, s.weight), len(s.pdf),
                 codec.headers(len(s.pdf), s.weight.shape[1]))
     if op in ("eval", "pdf"):

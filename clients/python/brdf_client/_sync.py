@@ -58,7 +58,7 @@ class Client:
                 time.sleep(common.BACKOFF_S * 2**attempt)
                 attempt += 1
 
-    def _post_rows(self, path: str, body: bytes):
+    def _post_rows(self, path: str, body):
         """One binary query on the lean transport, retried after connection errors."""
         attempt = 0
         while True:
@@ -81,7 +81,7 @@ class Client:
         path = common.query_path(material, op) + (f"?{urlencode(params)}" if params else "")
         parts = []
         for chunk in wire.chunks(rows, self.chunk_rows) if len(rows) else [rows]:
-            headers, content = self._post_rows(path, chunk.tobytes())
+            headers, content = self._post_rows(path, memoryview(chunk).cast("B"))  # no copy
             parts.append(wire.unpack(op, content, headers, len(chunk)))
         return wire.finish(op, wire.join(parts))
 

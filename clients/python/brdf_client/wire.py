@@ -21,7 +21,9 @@ class Sample(NamedTuple):
 
 
 def _rows3(a, name: str) -> np.ndarray:
-    a = np.asarray(a, dtype=np.float32)
+    a = np.asarray(a)  # cast once, while packing
+    if a.dtype.kind not in "fiu":
+        a = a.astype(np.float64)
     if a.ndim == 1:
         a = a[None, :]
     if a.ndim != 2 or a.shape[1] != 3:
@@ -32,8 +34,8 @@ def _rows3(a, name: str) -> np.ndarray:
 def pack(a, b, names=("wi", "wo")) -> np.ndarray:
     """Two (N, 3) arrays (a single row broadcasts) as contiguous (N, 6) float32 rows."""
     a, b = _rows3(a, names[0]), _rows3(b, names[1])
-    n = max(len(a), len(b))
-    if len(a) not in (1, n) or len(b) not in (1, n):
+    n = len(b) if len(a) == 1 else len(a)  # a one-row side broadcasts, to zero rows too
+    if len(b) not in (1, n):
         raise ValueError(f"{names[0]} and {names[1]} must have the same number of rows, got {len(a)} and {len(b)}")
     out = np.empty((n, 6), dtype="<f4")
     out[:, :3] = a
