@@ -13,6 +13,12 @@ Benchmarks are not tests: nothing here asserts; targets are reported as met or m
 from __future__ import annotations
 
 from dataclasses import dataclass
+
+# idle numba / BLAS threads sleep instead of spinning (before numpy loads), so that one
+# measurement's leftover spinning does not slow the next, nor a server under test
+from service.tuning import quiet_idle_threads
+
+quiet_idle_threads()
 from typing import Callable
 
 

@@ -16,7 +16,7 @@ from pathlib import Path
 import anyio.to_thread
 from fastapi import FastAPI
 
-from . import errors, uploads
+from . import errors, tuning, uploads
 from .catalog import Catalog, CatalogFileError, read_document
 from .fastpath import QueryFastPath
 from .metrics import Metrics, MetricsMiddleware
@@ -69,6 +69,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def lifespan(app: FastAPI):
         # the pool run_in_threadpool draws from: bounded, so memory stays bounded under load
         anyio.to_thread.current_default_thread_limiter().total_tokens = settings.threads
+        tuning.keep_freed_memory()  # per-request arrays reuse their pages (service.tuning)
         if scene is None:
             app.state.ready.set()
         else:

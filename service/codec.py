@@ -13,9 +13,12 @@ return NaN or Inf, so none is written).
 from __future__ import annotations
 
 import numpy as np
+from numba import njit, prange
 
 MEDIA_TYPE = "application/octet-stream"
 ROW_COLUMNS = 6
+#: rows from which decoding runs compiled and in parallel (numpy's strided casts are slow)
+PARALLEL_ROWS = 4096
 _F32 = np.dtype("<f4")
 _F32_MAX = float(np.finfo(np.float32).max)
 
@@ -38,10 +41,25 @@ def decode_pairs(body: bytes, max_rows: int | None = None) -> tuple[np.ndarray, 
     """A body of 6-column rows as two C-contiguous float64 ``(N, 3)`` arrays (columns 0-2
     and 3-5), converted in one pass each: what the model kernels take without a copy."""
     raw = _rows32(body, ROW_COLUMNS, max_rows)
+    if raw.shape[0] >= PARALLEL_ROWS:
+        return _split(raw)
     a = np.empty((raw.shape[0], 3))
     b = np.empty((raw.shape[0], 3))
     a[...] = raw[:, :3]
     b[...] = raw[:, 3:]
+    return a, b
+
+
+@njit(parallel=True, cache=True)
+def _split(raw):
+    """The two halves of float32 (N, 6) rows as float64 (N, 3) arrays, in one pass."""
+    n = raw.shape[0]
+    a = np.empty((n, 3))
+    b = np.empty((n, 3))
+    for q in prange(n):
+        for k in range(3):
+            a[q, k] = raw[q, k]
+            b[q, k] = raw[q, 3 + k]
     return a, b
 
 

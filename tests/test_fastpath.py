@@ -165,3 +165,15 @@ def test_a_client_leaving_mid_body_gets_no_answer_and_breaks_nothing():
 
     asyncio.run(run())
     assert sent == []
+
+
+def test_idle_thread_pools_are_quieted_without_overriding_the_environment(monkeypatch):
+    from service import tuning
+
+    monkeypatch.delenv("OMP_WAIT_POLICY", raising=False)
+    monkeypatch.setenv("OPENBLAS_THREAD_TIMEOUT", "12")
+    tuning.quiet_idle_threads()
+    import os
+
+    assert os.environ["OMP_WAIT_POLICY"] == "PASSIVE"
+    assert os.environ["OPENBLAS_THREAD_TIMEOUT"] == "12"
