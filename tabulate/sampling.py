@@ -110,11 +110,20 @@ def v_nodes(n_v: int) -> np.ndarray:
     return 2.0 * np.sin(0.5 * th) ** 2
 
 
+def index_dtype(cells: int) -> np.dtype:
+    """The smallest unsigned integer type holding a cell index below ``cells``."""
+    for t in (np.uint8, np.uint16, np.uint32):
+        if cells - 1 <= np.iinfo(t).max:
+            return np.dtype(t)
+    raise ValueError(f"{cells} cells: too many for an index table")
+
+
 def structure_bytes(slices: int, n_v: int, n_phi: int) -> int:
-    """Bytes of a structure of this resolution (F, C, M float64; index tables int32)."""
-    f64 = 2 * slices * (n_v + 1) * (n_phi + 1) + slices * (n_v + 1) + slices + n_v + 1
-    i32 = slices * n_v + slices * (n_v + 1) * n_phi
-    return 8 * f64 + 4 * i32
+    """Bytes of a structure of this resolution (FC, T, M float64; index tables of the
+    smallest type, :func:`index_dtype`)."""
+    f64 = 2 * slices * (n_v + 1) * (n_phi + 1) + 2 * slices * (n_v + 1) + slices + n_v + 1 + 2 * (n_phi + 1)
+    return (8 * f64 + index_dtype(n_v).itemsize * slices * n_v
+            + index_dtype(n_phi).itemsize * slices * (n_v + 1) * n_phi)
 
 
 def resolution_for(table_bytes: int, slices=DEFAULT_SLICES, n_v=DEFAULT_N_V, n_phi=DEFAULT_N_PHI):
@@ -141,15 +150,17 @@ def luminance_weights(channels: int) -> np.ndarray:
 
 @dataclass
 class SamplingStructure:
-    """Slices of piecewise-bilinear half-vector densities of one table (see module doc)."""
+    """Slices of piecewise-bilinear half-vector densities of one table (see module doc;
+    array layout in :mod:`tabulate.sampling_kernels`)."""
 
     nodes: np.ndarray     # (S,) theta_o of the slices
     vnodes: np.ndarray    # (n_v + 1,)
-    F: np.ndarray         # (S, n_v + 1, n_phi + 1) normalised vertex densities
-    C: np.ndarray         # (S, n_v + 1, n_phi + 1) running integrals over phi
-    M: np.ndarray         # (S, 1, n_v + 1) running integrals over v
-    GV: np.ndarray        # (S, 1, n_v) index table of M (int32)
-    GP: np.ndarray        # (S, n_v + 1, n_phi) index tables of the rows of C (int32)
+    FC: np.ndarray        # (S, n_v + 1, n_phi + 1, 2) running integrals over phi, densities
+    T: np.ndarray         # (S, n_v + 1) the rows' totals
+    M: np.ndarray         # (S, n_v + 1) running integrals over v
+    GV: np.ndarray        # (S, n_v) index table of M
+    GP: np.ndarray        # (S, n_v + 1, n_phi) index tables of the rows
+    CS: np.ndarray        # (n_phi + 1, 2) cos, sin of the phi nodes
     defensive: float
     interpolation: str    # the table lookup the densities were built from
     build_seconds: float = 0.0
@@ -158,12 +169,12 @@ class SamplingStructure:
 
     @property
     def resolution(self) -> tuple[int, int, int]:
-        return self.F.shape[0], self.F.shape[1] - 1, self.F.shape[2] - 1
+        return self.FC.shape[0], self.FC.shape[1] - 1, self.FC.shape[2] - 1
 
     @property
     def nbytes(self) -> int:
-        return int(sum(a.nbytes for a in (self.nodes, self.vnodes, self.F, self.C, self.M,
-                                          self.GV, self.GP)))
+        return int(sum(a.nbytes for a in (self.nodes, self.vnodes, self.FC, self.T, self.M,
+                                          self.GV, self.GP, self.CS)))
 
 
 def _normalise(g, vnodes, n_phi):
@@ -202,9 +213,13 @@ def build(table, resolution=None, defensive: float = DEFENSIVE) -> SamplingStruc
     C *= scale[:, None, None]
     M = np.minimum(M * scale[:, None, None], 1.0)  # still non-decreasing
     M[:, 0, -1] = 1.0
-    GV = sk.guide_tables(M, n_v)
-    GP = sk.guide_tables(C, n_phi)
-    return SamplingStructure(nodes, vn, g, C, M, GV, GP, float(defensive), table.interpolation,
+    GV = sk.guide_tables(M, n_v, np.zeros((slices, 1, n_v), dtype=index_dtype(n_v)))[:, 0]
+    GP = sk.guide_tables(C, n_phi, np.zeros((slices, n_v + 1, n_phi), dtype=index_dtype(n_phi)))
+    FC = np.ascontiguousarray(np.stack([C, g], axis=-1))
+    phi = np.pi * np.arange(n_phi + 1) / n_phi
+    CS = np.ascontiguousarray(np.stack([np.cos(phi), np.sin(phi)], axis=1))
+    return SamplingStructure(nodes, vn, FC, np.ascontiguousarray(C[:, :, -1]), np.ascontiguousarray(M[:, 0]),
+                             np.ascontiguousarray(GV), GP, CS, float(defensive), table.interpolation,
                              time.perf_counter() - t0, int(empty.sum()))
 
 
@@ -252,7 +267,7 @@ def sample(table, wo, u, structure: SamplingStructure | None = None) -> Sample:
     u = _rows(u, "u")
     _check_rows(wo, u, "wo", "u")
     s = structure_for(table) if structure is None else structure
-    wi, pdf, weight = sk.sample_directions(wo, u, s.nodes, s.vnodes, s.F, s.C, s.M, s.GV, s.GP,
+    wi, pdf, weight = sk.sample_directions(wo, u, s.nodes, s.vnodes, s.FC, s.T, s.M, s.GV, s.GP, s.CS,
                                            s.defensive, *lookup_arrays(table))
     return Sample(wi, pdf, weight)
 
@@ -263,4 +278,4 @@ def pdf(table, wi, wo, structure: SamplingStructure | None = None) -> np.ndarray
     wo = _rows(frame.as_directions(wo), "wo")
     _check_rows(wi, wo, "wi", "wo")
     s = structure_for(table) if structure is None else structure
-    return sk.pdf_directions(wi, wo, s.nodes, s.vnodes, s.F, s.defensive, *lookup_arrays(table))
+    return sk.pdf_directions(wi, wo, s.nodes, s.vnodes, s.FC, s.defensive, *lookup_arrays(table))

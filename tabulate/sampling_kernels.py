@@ -11,10 +11,13 @@ grid of ``n_phi`` cells (phi in [0, pi], mirrored):
 
 * ``nodes`` (S,): the slices' theta_o, increasing, ``nodes[0] = 0``;
 * ``vnodes`` (n_v + 1,): v = 1 - cos theta_h at theta_h = pi/2 (i / n_v)^2;
-* ``F`` (S, n_v + 1, n_phi + 1): normalised vertex densities over (v, phi in [0, pi]);
-* ``C`` (S, n_v + 1, n_phi + 1): running integrals of each row of F over phi;
-* ``M`` (S, 1, n_v + 1): running integral of the rows' totals over v (``M[..., -1] = 1``);
-* ``GV`` (S, 1, n_v), ``GP`` (S, n_v + 1, n_phi): index tables of M and of the rows of C.
+* ``FC`` (S, n_v + 1, n_phi + 1, 2): per vertex the running integral C of its row of the
+  normalised densities over phi, then the density F itself (side by side, so that the
+  search over a row and the density it needs next share cache lines);
+* ``T`` (S, n_v + 1): the rows' totals ``C[..., -1]``;
+* ``M`` (S, n_v + 1): running integral of the rows' totals over v (``M[:, -1] = 1``);
+* ``GV`` (S, n_v), ``GP`` (S, n_v + 1, n_phi): index tables of M and of the rows of C
+  (the smallest unsigned type that holds a cell index).
 """
 
 from __future__ import annotations
@@ -124,14 +127,13 @@ def vertex_values(nodes, n_v, n_phi, values, packed, sqrt_map, nearest, lum):
 
 
 @njit(parallel=True, cache=True)
-def guide_tables(cdf, n_guide):
-    """Index tables of the running integrals ``cdf`` (A, B, n + 1): entry g of row (a, b)
-    is the cell holding g / n_guide of the row's total (taken a hair lower, so that
-    rounding never puts the entry past the cell a uniform in [g, g + 1) / n_guide falls
-    in). int32 (A, B, n_guide)."""
+def guide_tables(cdf, n_guide, out):
+    """Index tables of the running integrals ``cdf`` (A, B, n + 1) into ``out`` (A, B,
+    n_guide): entry g of row (a, b) is the cell holding g / n_guide of the row's total
+    (taken a hair lower, so that rounding never puts the entry past the cell a uniform in
+    [g, g + 1) / n_guide falls in)."""
     na, nb, n1 = cdf.shape
     n = n1 - 1
-    out = np.zeros((na, nb, n_guide), dtype=np.int32)
     for q in prange(na * nb):
         a = q // nb
         b = q % nb
@@ -173,17 +175,17 @@ def _azimuth(ox, oy):
 
 
 @njit(cache=True, inline="always")
-def _bilinear(F, s, i, j, tv, tp):
-    return ((1.0 - tv) * ((1.0 - tp) * F[s, i, j] + tp * F[s, i, j + 1])
-            + tv * ((1.0 - tp) * F[s, i + 1, j] + tp * F[s, i + 1, j + 1]))
+def _bilinear(FC, s, i, j, tv, tp):
+    return ((1.0 - tv) * ((1.0 - tp) * FC[s, i, j, 1] + tp * FC[s, i, j + 1, 1])
+            + tv * ((1.0 - tp) * FC[s, i + 1, j, 1] + tp * FC[s, i + 1, j + 1, 1]))
 
 
 @njit(cache=True, inline="always")
-def _mixture_pdf(ix, iy, iz, ox, oy, oz, nodes, vnodes, F, eps):
+def _mixture_pdf(ix, iy, iz, ox, oy, oz, nodes, vnodes, FC, eps):
     """Solid-angle density of wi (unit, above the horizon) for unit wo, before the
     support test: (1 - eps) p_grid + eps cos(theta_i) / pi."""
-    n_v = F.shape[1] - 1
-    n_phi = F.shape[2] - 1
+    n_v = FC.shape[1] - 1
+    n_phi = FC.shape[2] - 1
     cp, sp, rho_o = _azimuth(ox, oy)
     s0, s1, t = _slice(_atan2_fast(rho_o, oz), nodes)
     hx = ix + ox
@@ -203,9 +205,9 @@ def _mixture_pdf(ix, iy, iz, ox, oy, oz, nodes, vnodes, F, eps):
     b = phi * INV_PI * n_phi
     j = min(int(b), n_phi - 1)
     tp = min(max(b - j, 0.0), 1.0)
-    g = _bilinear(F, s0, i, j, tv, tp)
+    g = _bilinear(FC, s0, i, j, tv, tp)
     if t > 0.0:
-        g = (1.0 - t) * g + t * _bilinear(F, s1, i, j, tv, tp)
+        g = (1.0 - t) * g + t * _bilinear(FC, s1, i, j, tv, tp)
     # F is a density over (v, phi in [0, pi]): over the half vector it is F / 2, and
     # dwi = 4 (wo.h) dwh with wo.h = |wi + wo| / 2
     p_grid = 0.25 * g / length
@@ -213,12 +215,20 @@ def _mixture_pdf(ix, iy, iz, ox, oy, oz, nodes, vnodes, F, eps):
 
 
 @njit(cache=True, inline="always")
-def _guided(cdf, s, i, guide, n, r, g):
-    """Cell k of the running integral cdf[s, i, :n+1] with cdf[k] <= r < cdf[k+1], from
-    the guide entry g (the cell holding the start of guide interval g: Chen & Asau's
-    index table, so that the forward walk is short -- one step on average)."""
-    k = guide[s, i, g]
-    while k < n - 1 and cdf[s, i, k + 1] <= r:
+def _guided_m(M, s, guide, n, r, g):
+    """Cell k of the running integral M[s, :n+1] with M[k] <= r < M[k+1], from the guide
+    entry g (Chen & Asau's index table: the forward walk is one step on average)."""
+    k = np.int64(guide[s, g])
+    while k < n - 1 and M[s, k + 1] <= r:
+        k += 1
+    return k
+
+
+@njit(cache=True, inline="always")
+def _guided_row(FC, s, i, guide, n, r, g):
+    """The same over the running integral of row (s, i), ``FC[s, i, :, 0]``."""
+    k = np.int64(guide[s, i, g])
+    while k < n - 1 and FC[s, i, k + 1, 0] <= r:
         k += 1
     return k
 
@@ -236,7 +246,7 @@ def _linear_inverse(a, b, w, r):
 
 
 @njit(cache=True, inline="always")
-def _sample_half(s, u1, u2, x, vnodes, F, C, M, GV, GP):
+def _sample_half(s, u1, u2, x, vnodes, FC, T, M, GV, GP):
     """(v, phi) of the half vector from slice s, phi in [0, pi], by the bilinear sampler,
     with the cell (i, j) it lies in, its fractions (tv, tp) there, and what is left of
     the uniform ``x`` after choosing a row.
@@ -245,21 +255,21 @@ def _sample_half(s, u1, u2, x, vnodes, F, C, M, GV, GP):
     over phi is the blend (1 - tv) F_i + tv F_{i+1} of two rows, sampled as the mixture
     it is: row i with probability (1 - tv) m_i / ((1 - tv) m_i + tv m_{i+1}) (m the rows'
     integrals), then phi by inversion of that row's piecewise-linear distribution."""
-    n_v = F.shape[1] - 1
-    n_phi = F.shape[2] - 1
-    r = u1 * M[s, 0, n_v]
-    i = _guided(M, s, 0, GV, n_v, r, min(int(u1 * GV.shape[2]), GV.shape[2] - 1))
+    n_v = FC.shape[1] - 1
+    n_phi = FC.shape[2] - 1
+    r = u1 * M[s, n_v]
+    i = _guided_m(M, s, GV, n_v, r, min(int(u1 * GV.shape[1]), GV.shape[1] - 1))
     dv = vnodes[i + 1] - vnodes[i]
-    ma = C[s, i, n_phi]
-    mb = C[s, i + 1, n_phi]
-    tv = _linear_inverse(ma, mb, dv, r - M[s, 0, i])
+    ma = T[s, i]
+    mb = T[s, i + 1]
+    tv = _linear_inverse(ma, mb, dv, r - M[s, i])
     v = vnodes[i] + tv * dv
     wa = (1.0 - tv) * ma
     total = wa + tv * mb
     if not total > 0.0:  # a point of zero density (probability 0): any phi will do
         b = u2 * n_phi
         j = min(int(b), n_phi - 1)
-        return v, u2 * math.pi, i, tv, j, min(max(b - j, 0.0), 1.0), x
+        return v, i, tv, j, min(max(b - j, 0.0), 1.0), x
     pa = wa / total
     if x < pa:
         row = i
@@ -268,11 +278,32 @@ def _sample_half(s, u1, u2, x, vnodes, F, C, M, GV, GP):
         row = i + 1
         x = (x - pa) / (1.0 - pa)
     x = min(x, _BELOW_ONE)
-    r2 = u2 * C[s, row, n_phi]
-    j = _guided(C, s, row, GP, n_phi, r2, min(int(u2 * GP.shape[2]), GP.shape[2] - 1))
+    r2 = u2 * T[s, row]
+    j = _guided_row(FC, s, row, GP, n_phi, r2, min(int(u2 * GP.shape[2]), GP.shape[2] - 1))
     dphi = math.pi / n_phi
-    tp = _linear_inverse(F[s, row, j], F[s, row, j + 1], dphi, r2 - C[s, row, j])
-    return v, (j + tp) * dphi, i, tv, j, tp, x
+    tp = _linear_inverse(FC[s, row, j, 1], FC[s, row, j + 1, 1], dphi, r2 - FC[s, row, j, 0])
+    return v, i, tv, j, tp, x
+
+
+@njit(cache=True, inline="always")
+def _sincos_small(b):
+    """sin b, cos b for |b| <= 0.1 by their Taylor series (truncation below 1e-17)."""
+    z = b * b
+    c = 1.0 - z * (0.5 - z * (1.0 / 24.0 - z * (1.0 / 720.0 - z * (1.0 / 40320.0 - z * (1.0 / 3628800.0)))))
+    s = b * (1.0 - z * (1.0 / 6.0 - z * (1.0 / 120.0 - z * (1.0 / 5040.0 - z * (1.0 / 362880.0 - z * (1.0 / 39916800.0))))))
+    return s, c
+
+
+@njit(cache=True, inline="always")
+def _sincos_cell(j, tp, dphi, CS):
+    """sin, cos of phi = (j + tp) dphi: the node's from ``CS`` (n_phi + 1, 2), turned by
+    the small angle tp dphi (libm where the cells are wider than 0.1 rad)."""
+    b = tp * dphi
+    if dphi > 0.1:
+        phi = j * dphi + b
+        return math.sin(phi), math.cos(phi)
+    sb, cb = _sincos_small(b)
+    return CS[j, 1] * cb + CS[j, 0] * sb, CS[j, 0] * cb - CS[j, 1] * sb
 
 
 @njit(cache=True, inline="always")
@@ -293,16 +324,21 @@ def _cosine_direction(u1, u2):
     return x, y, math.sqrt(max(0.0, 1.0 - x * x - y * y))
 
 
-# -- the fused passes -----------------------------------------------------------------------
+# -- the passes ---------------------------------------------------------------------------
 @njit(parallel=True, cache=True)
-def sample_directions(wo, u, nodes, vnodes, F, C, M, GV, GP, eps, values, packed, sqrt_map, nearest):
+def sample_directions(wo, u, nodes, vnodes, FC, T, M, GV, GP, CS, eps, values, packed, sqrt_map, nearest):
     """wi, pdf, weight for (raw) ``wo`` (No, 3) and ``u`` (Nu, 3); No = Nu or one is 1.
 
+    Two loops: the first samples wi and its pdf, the second looks up the table for the
+    weights. Kept apart, each iteration of the lookup is short, so the processor overlaps
+    the table reads of consecutive queries (fused, a sample took about 15 % longer).
     Invalid ``wo`` (not finite, zero, at or below the horizon) or ``u`` (not finite) and
     failed samples give wi = +z, pdf 0, weight 0.
     """
     n = u.shape[0] if wo.shape[0] == 1 else wo.shape[0]  # a one-row side broadcasts
     nc = values.shape[3]
+    n_phi = FC.shape[2] - 1
+    dphi = math.pi / n_phi
     wi = np.zeros((n, 3))
     pdf = np.zeros(n)
     weight = np.zeros((n, nc))
@@ -337,13 +373,14 @@ def sample_directions(wo, u, nodes, vnodes, F, C, M, GV, GP, eps, values, packed
             else:
                 s = s0
                 x = (x - t) / (1.0 - t)
-            v, phi, i, tv, j, tp, x = _sample_half(s, u1, u2, x, vnodes, F, C, M, GV, GP)
+            v, i, tv, j, tp, x = _sample_half(s, u1, u2, x, vnodes, FC, T, M, GV, GP)
+            sphi, cphi = _sincos_cell(j, tp, dphi, CS)
             if x >= 0.5:
-                phi = -phi
+                sphi = -sphi
             ct = 1.0 - v
             st = math.sqrt(max(v * (2.0 - v), 0.0))
-            lx = st * math.cos(phi)
-            ly = st * math.sin(phi)
+            lx = st * cphi
+            ly = st * sphi
             hx = cp * lx - sp * ly
             hy = sp * lx + cp * ly
             hz = ct
@@ -357,33 +394,44 @@ def sample_directions(wo, u, nodes, vnodes, F, C, M, GV, GP, eps, values, packed
         if grid:
             # the density at the sampled point of the grid, as _mixture_pdf computes it
             # from wi (equal to rounding: the bilinear density is continuous)
-            g = _bilinear(F, s0, i, j, tv, tp)
+            g = _bilinear(FC, s0, i, j, tv, tp)
             if t > 0.0:
-                g = (1.0 - t) * g + t * _bilinear(F, s1, i, j, tv, tp)
+                g = (1.0 - t) * g + t * _bilinear(FC, s1, i, j, tv, tp)
             hx = ix + ox
             hy = iy + oy
             hz = iz + oz
             p = (1.0 - eps) * 0.25 * g / math.sqrt(hx * hx + hy * hy + hz * hz) + eps * iz * INV_PI
         else:
-            p = _mixture_pdf(ix, iy, iz, ox, oy, oz, nodes, vnodes, F, eps)
+            p = _mixture_pdf(ix, iy, iz, ox, oy, oz, nodes, vnodes, FC, eps)
         if not (p > 0.0 and math.isfinite(p)):
             continue
-        if not _lookup(ix, iy, iz, ox, oy, oz, values, packed, sqrt_map, nearest, weight, q):
-            for c in range(nc):
-                weight[q, c] = 0.0
-            continue
-        k = iz / p
-        for c in range(nc):
-            weight[q, c] *= k
         wi[q, 0] = ix
         wi[q, 1] = iy
         wi[q, 2] = iz
         pdf[q] = p
+    for q in prange(n):
+        p = pdf[q]
+        if not p > 0.0:
+            continue
+        b = q * so
+        ox, oy, oz, ok = _unit(wo[b, 0], wo[b, 1], wo[b, 2])
+        iz = wi[q, 2]
+        if _lookup(wi[q, 0], wi[q, 1], iz, ox, oy, oz, values, packed, sqrt_map, nearest, weight, q):
+            k = iz / p
+            for c in range(nc):
+                weight[q, c] *= k
+        else:  # nothing measured there: a failed sample
+            for c in range(nc):
+                weight[q, c] = 0.0
+            wi[q, 0] = 0.0
+            wi[q, 1] = 0.0
+            wi[q, 2] = 1.0
+            pdf[q] = 0.0
     return wi, pdf, weight
 
 
 @njit(parallel=True, cache=True)
-def pdf_directions(wi, wo, nodes, vnodes, F, eps, values, packed, sqrt_map, nearest):
+def pdf_directions(wi, wo, nodes, vnodes, FC, eps, values, packed, sqrt_map, nearest):
     """The density of :func:`sample_directions` at each (raw) pair; (N,), 0 where invalid,
     below the horizon, or where the table has no measured value."""
     n = wo.shape[0] if wi.shape[0] == 1 else wi.shape[0]  # a one-row side broadcasts
@@ -398,7 +446,7 @@ def pdf_directions(wi, wo, nodes, vnodes, F, eps, values, packed, sqrt_map, near
         ox, oy, oz, oko = _unit(wo[b, 0], wo[b, 1], wo[b, 2])
         if not (oki and oko):
             continue
-        p = _mixture_pdf(ix, iy, iz, ox, oy, oz, nodes, vnodes, F, eps)
+        p = _mixture_pdf(ix, iy, iz, ox, oy, oz, nodes, vnodes, FC, eps)
         if not (p > 0.0 and math.isfinite(p)):
             continue
         if _lookup(ix, iy, iz, ox, oy, oz, values, packed, sqrt_map, nearest, scratch, q):
