@@ -18,8 +18,10 @@ A 65,536-pair request allocates about 10 MB of arrays and frees them again. glib
 freed blocks of that size to the kernel (mmap / heap trimming), so the next request pays
 a page fault per 4 KiB page it touches: measured here, that doubled the server-side time
 of a Lambertian batch (7.2 against 3.6 ms). :func:`keep_freed_memory` raises glibc's mmap
-and trim thresholds (``mallopt``) so that the blocks are reused; the resident size then
-stays at the peak of the largest requests instead of shrinking between them.
+and trim thresholds (``mallopt``: blocks up to 64 MiB come from the heap, and up to
+128 MiB of freed heap is kept) so that the blocks are reused. The cost is resident
+memory: a server that has baked a 3-material start-up scene holds 431 MiB instead of
+316 (576 MiB with thresholds of 256 MiB / 1 GiB).
 """
 
 from __future__ import annotations
@@ -39,8 +41,8 @@ def quiet_idle_threads() -> None:
 
 #: mallopt parameters (glibc malloc.h) and the values set
 _M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
-MMAP_THRESHOLD = 256 << 20
-TRIM_THRESHOLD = 1 << 30
+MMAP_THRESHOLD = 64 << 20
+TRIM_THRESHOLD = 128 << 20
 
 
 def keep_freed_memory() -> bool:
