@@ -33,6 +33,7 @@ from . import Context, section
 from .report import table
 
 BATCH = 65536
+OCTET = "application/octet-stream"
 #: materials measured for throughput: (id, spec)
 MATERIALS = [
     ("white-lambert", {"model": "lambert", "albedo": 0.8}),
@@ -176,23 +177,40 @@ def _throughput(url: str, ctx: Context, rng) -> tuple[str, list]:
 
 def _latency(url: str, ctx: Context, rng) -> str:
     import httpx
+    from brdf_client import Client
 
     n = 300 if ctx.quick else 2000
     one = {"wi": [[0.3, 0.1, 0.9]], "wo": [[-0.2, 0.4, 0.8]]}
+    one_json = json.dumps(one).encode()
     one_bin = np.array([[0.3, 0.1, 0.9, -0.2, 0.4, 0.8]], "<f4").tobytes()
     octet = {"Content-Type": "application/octet-stream"}
+    path = "/v1/materials/white-lambert/eval"
+    host, port = url.rsplit("/", 1)[-1].rsplit(":", 1)
+    conn = http.client.HTTPConnection(host, int(port))
+
+    def raw(body, media):
+        conn.request("POST", path, body=body, headers={"Content-Type": media})
+        r = conn.getresponse()
+        r.read()
+        if r.status != 200:
+            raise RuntimeError(f"{path}: {r.status}")
+
     out = []
-    with httpx.Client(base_url=url) as h:
+    with httpx.Client(base_url=url) as h, Client(url) as client:
+        wi1, wo1 = np.array(one["wi"]), np.array(one["wo"])
         for label, call in (
-            ("JSON, 1 pair", lambda: h.post("/v1/materials/white-lambert/eval", json=one)),
-            ("binary, 1 pair", lambda: h.post("/v1/materials/white-lambert/eval", content=one_bin, headers=octet)),
+            ("JSON, 1 pair, http.client", lambda: raw(one_json, "application/json")),
+            ("binary, 1 pair, http.client", lambda: raw(one_bin, OCTET)),
+            ("binary, 1 pair, brdf_client", lambda: client.eval("white-lambert", wi1, wo1)),
+            ("JSON, 1 pair, httpx", lambda: h.post(path, json=one).raise_for_status()),
+            ("binary, 1 pair, httpx", lambda: h.post(path, content=one_bin, headers=octet).raise_for_status()),
         ):
-            for _ in range(20):
+            for _ in range(50):
                 call()
             lat = []
             for _ in range(n):
                 t0 = time.perf_counter()
-                call().raise_for_status()
+                call()
                 lat.append(time.perf_counter() - t0)
             out.append([label, np.median(lat) * 1e3, np.quantile(lat, 0.99) * 1e3])
         cost = []
@@ -204,9 +222,13 @@ def _latency(url: str, ctx: Context, rng) -> str:
             tj = _median_time(lambda: h.post("/v1/materials/gold/eval", json=body).raise_for_status(), reps)
             tb = _median_time(lambda: h.post("/v1/materials/gold/eval", content=raw, headers=octet).raise_for_status(), reps)
             cost.append([size, tj * 1e3, tb * 1e3, tj / tb])
-    p50 = out[0][1]
-    text = table(["request", "p50 ms", "p99 ms"], out)
-    text += f"\n\nJSON single-pair p50 {p50:.2f} ms: target <= 1 ms {'met' if p50 <= 1 else 'missed'}.\n\n"
+    conn.close()
+    p50, p50_httpx = out[0][1], out[3][1]
+    text = table(["request (one kept-alive connection)", "p50 ms", "p99 ms"], out)
+    text += (f"\n\nJSON single-pair p50 {p50:.2f} ms with `http.client`: target <= 1 ms "
+             f"{'met' if p50 <= 1 else 'missed'}. Through httpx the same request takes {p50_httpx:.2f} ms: "
+             f"the difference is httpx's own per-request work in the client process (which is why "
+             f"`brdf_client` sends its queries over `http.client`).\n\n")
     text += table(["pairs", "JSON ms", "binary ms", "JSON / binary"], cost)
     return text
 
