@@ -106,7 +106,10 @@ class QueryFastPath:
             def work():
                 b = catalog.brdf(material_id)
                 out = query.answer(op, b, kind, body, settings.max_batch, cosine)
-                self._warm.setdefault(b, set()).add(op)
+                try:
+                    self._warm.setdefault(b, set()).add(op)
+                except TypeError:  # not weakly referenceable: it always takes the pool
+                    pass
                 return out
 
             content, rows, headers = await run_in_threadpool(work)
