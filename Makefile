@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: install test serve bench clean
+.PHONY: install test serve bench clean clean-cache
 
 install: $(STAMP)
 
@@ -23,5 +23,10 @@ serve: install
 bench: install
 	$(PY) -m bench
 
-clean:
+clean: clean-cache
 	rm -rf $(VENV) build *.egg-info
+
+# numba's cache (cache=True) checks only the file of the compiled function itself: after
+# editing a kernel helper that another module inlines, drop the cache
+clean-cache:
+	find models tabulate service -name '*.nbi' -delete -o -name '*.nbc' -delete

@@ -63,7 +63,7 @@ def resample(table: HalfAngleTable, shape, theta_h: str) -> np.ndarray:
     th, td, pd = bin_centres(shape, theta_h)
     TH, TD, PD = np.meshgrid(th, td, pd, indexing="ij")
     v = kernels.interp_angles(TH.ravel(), TD.ravel(), PD.ravel(), table.interpolation_values(),
-                              table.theta_h == "sqrt")
+                              table.theta_h == "sqrt", table.channels)
     v = v.reshape(shape + (table.channels,))
     v[~above_horizon(shape, theta_h)] = 0.0
     return v

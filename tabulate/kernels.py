@@ -6,7 +6,8 @@ service, the benchmark, the tests and the command line alike.
 The conversion to half/difference angles repeats :func:`models.halfdiff.to_halfdiff`
 (atan2 forms, cos/sin of theta_h and phi_h from the components of h) inside the loop so
 that a query costs one pass over memory. The linear lookup reads one packed float32
-array holding c f and c per channel (c the bin weight, 0 where not valid), so the 8
+array holding c f per channel and the bin weight c (0 where not valid; one weight for
+all channels when they are measured in the same bins, 16 bytes per RGB bin), so the 8
 neighbours are gathered without branches and mostly from one cache line per
 (theta_h, theta_d) pair. Index conventions are those of
 :mod:`tabulate.table` (bin centres at (i + 1/2) / n in the mapped coordinate).
@@ -137,14 +138,15 @@ def _clamped(u, n):
 
 @njit(cache=True, inline="always")
 def _interp(theta_h, theta_d, phi_d, packed, sqrt_map, out, row, missing):
-    """Weighted multilinear value at (theta_h, theta_d, phi_d) into ``out[row]``.
+    """Weighted multilinear value at (theta_h, theta_d, phi_d) into ``out[row]`` (C columns).
 
-    ``packed`` is (nh, nd, np, 2C): channels 0..C-1 hold c f, channels C..2C-1 hold the
-    bin weight c (0 for a bin that is not measured or lies below the horizon), so that
+    ``packed`` holds c f in channels 0..C-1 and the bin weight c (0 for a bin that is not
+    measured or lies below the horizon) after them: one shared weight (C + 1 channels,
+    when every channel is measured in the same bins) or one per channel (2C), so that
     f = sum w c f / sum w c over the 8 neighbours with multilinear weights w, without a
     branch. A channel with no weighted valid neighbour gets ``missing``."""
     nh, nd, npd, n2 = packed.shape
-    nc = n2 // 2
+    nc = out.shape[1]
     if sqrt_map:
         uh = math.sqrt(max(theta_h, 0.0) / HALF_PI) * nh - 0.5
     else:
@@ -165,7 +167,10 @@ def _interp(theta_h, theta_d, phi_d, packed, sqrt_map, out, row, missing):
     k1 = k0 + 1
     if k1 >= npd:
         k1 -= npd
-    if nc == 3:
+    shared = n2 != 2 * nc
+    if nc == 3:  # RGB unrolled; one shared weight is 16 bytes per bin, three 24
+        w1 = 3 if shared else 4
+        w2 = 3 if shared else 5
         a0 = a1 = a2 = s0 = s1 = s2 = 0.0
         for a in range(2):
             ih = h1 if a else h0
@@ -180,13 +185,14 @@ def _interp(theta_h, theta_d, phi_d, packed, sqrt_map, out, row, missing):
                     a1 += w * packed[ih, jd, kp, 1]
                     a2 += w * packed[ih, jd, kp, 2]
                     s0 += w * packed[ih, jd, kp, 3]
-                    s1 += w * packed[ih, jd, kp, 4]
-                    s2 += w * packed[ih, jd, kp, 5]
+                    s1 += w * packed[ih, jd, kp, w1]
+                    s2 += w * packed[ih, jd, kp, w2]
         out[row, 0] = a0 / s0 if s0 > 0.0 else missing
         out[row, 1] = a1 / s1 if s1 > 0.0 else missing
         out[row, 2] = a2 / s2 if s2 > 0.0 else missing
         return
     for c in range(nc):
+        wc = nc if shared else nc + c
         acc = 0.0
         wsum = 0.0
         for a in range(2):
@@ -199,7 +205,7 @@ def _interp(theta_h, theta_d, phi_d, packed, sqrt_map, out, row, missing):
                     kp = k1 if e else k0
                     w = wb * (tp if e else 1.0 - tp)
                     acc += w * packed[ih, jd, kp, c]
-                    wsum += w * packed[ih, jd, kp, nc + c]
+                    wsum += w * packed[ih, jd, kp, wc]
         out[row, c] = acc / wsum if wsum > 0.0 else missing
 
 
@@ -233,15 +239,15 @@ def eval_directions(wi, wo, values, packed, sqrt_map, nearest):
     """
     if nearest:
         return _eval_nearest(wi, wo, values, sqrt_map)
-    return _eval_linear(wi, wo, packed, sqrt_map)
+    return _eval_linear(wi, wo, packed, sqrt_map, values.shape[3])
 
 
 # no fastmath: contracting hx = ix + ox into an FMA leaves rho ~ 1e-17 instead of 0 at
 # theta_h = 0 and turns phi_d by an arbitrary phi_h, unlike models.halfdiff
 @njit(parallel=True, cache=True)
-def _eval_linear(wi, wo, packed, sqrt_map):
+def _eval_linear(wi, wo, packed, sqrt_map, channels):
     n = wo.shape[0] if wi.shape[0] == 1 else wi.shape[0]  # a one-row side broadcasts
-    out = np.zeros((n, packed.shape[3] // 2))
+    out = np.zeros((n, channels))
     si = 0 if wi.shape[0] == 1 else 1  # row strides: 0 broadcasts a single direction
     so = 0 if wo.shape[0] == 1 else 1
     for q in prange(n):
@@ -289,10 +295,10 @@ def _nearest_linear_map(theta_h, theta_d, phi_d, values, out, row):
 
 
 @njit(parallel=True, cache=True)
-def interp_angles(theta_h, theta_d, phi_d, packed, sqrt_map):
+def interp_angles(theta_h, theta_d, phi_d, packed, sqrt_map, channels):
     """Linear-lookup values at given angles, (N, C); -1 where no valid neighbour."""
     n = theta_h.shape[0]
-    out = np.zeros((n, packed.shape[3] // 2))
+    out = np.zeros((n, channels))
     for q in prange(n):
         _interp(theta_h[q], theta_d[q], phi_d[q], packed, sqrt_map, out, q, -1.0)
     return out

@@ -210,17 +210,20 @@ class HalfAngleTable(BRDF):
         return self.values >= 0
 
     def interpolation_values(self) -> np.ndarray:
-        """The packed array the linear lookup reads, float32 (nh, nd, np, 2C): c f in the
-        first C channels and c in the last C, with c the bin weight (cos theta_i
-        cos theta_o of the centre, or 1) and 0 where the bin is not measured or its centre
-        lies below the horizon."""
+        """The packed array the linear lookup reads, float32 (nh, nd, np, C + 1) or
+        (..., 2C): c f in the first C channels, then the bin weight c (cos theta_i
+        cos theta_o of the centre, or 1; 0 where the bin is not measured or its centre
+        lies below the horizon) -- once when every channel is measured in the same bins,
+        else once per channel."""
         if self._lin is None:
             c = self.corner_weights()
             ok = self.measured & above_horizon(self.shape, self.theta_h)[..., None]
+            shared = bool(np.all(ok == ok[..., :1]))
             w = np.where(ok, c[..., None], 0.0)
-            packed = np.empty(self.values.shape[:3] + (2 * self.channels,), dtype=np.float32)
+            n = self.channels + (1 if shared else self.channels)
+            packed = np.empty(self.values.shape[:3] + (n,), dtype=np.float32)
             packed[..., :self.channels] = np.where(ok, self.values, 0.0) * w
-            packed[..., self.channels:] = w
+            packed[..., self.channels:] = w[..., :1] if shared else w
             self._lin = packed
         return self._lin
 

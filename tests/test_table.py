@@ -100,12 +100,18 @@ def ref_nearest(values, mapping, wi, wo):
 
 
 @pytest.mark.parametrize("mapping,weighting", [("sqrt", "cos"), ("linear", "cos"), ("sqrt", "none")])
-def test_lookups_match_scalar_references(mapping, weighting):
+@pytest.mark.parametrize("channels,per_channel", [(2, True), (3, True), (3, False), (2, False), (1, False)])
+def test_lookups_match_scalar_references(mapping, weighting, channels, per_channel):
+    """Bins not measured in some channels only (one weight per channel in the packed
+    lookup array) or in all alike (one shared weight)."""
     rng = np.random.default_rng(11)
-    values = rng.random((7, 6, 10, 2))
-    values[rng.random(values.shape) < 0.15] = -1.0  # not measured
+    values = rng.random((7, 6, 10, channels))
+    missing = rng.random(values.shape if per_channel else values.shape[:3] + (1,)) < 0.15
+    values[np.broadcast_to(missing, values.shape)] = -1.0  # not measured
     values[3, :, :, :] = -1.0
     table = HalfAngleTable(values, theta_h=mapping, weighting=weighting)
+    width = table.interpolation_values().shape[3]
+    assert width == (2 * channels if per_channel else channels + 1)
     wi, wo = _hemi(rng, 400), _hemi(rng, 400)
     # include exact bin-centre and near-specular queries
     wo[:50] = wi[:50] * [-1, -1, 1]
