@@ -336,9 +336,7 @@ class Catalog:
                 if entry.brdf is None:
                     self._build(entry)
                 brdf = entry.brdf
-        with self._lock:
-            if material_id in self._loaded:
-                self._loaded.move_to_end(material_id)
+        self._touch(material_id)
         return brdf
 
     def loaded(self, material_id: str):
@@ -346,10 +344,14 @@ class Catalog:
         never builds, so it never blocks for long."""
         brdf = self.entry(material_id).brdf
         if brdf is not None:
-            with self._lock:
-                if material_id in self._loaded:
-                    self._loaded.move_to_end(material_id)
+            self._touch(material_id)
         return brdf
+
+    def _touch(self, material_id: str) -> None:
+        """Count a use: the material becomes the most recently used (LRU)."""
+        with self._lock:
+            if material_id in self._loaded:
+                self._loaded.move_to_end(material_id)
 
     def _build(self, entry: Entry, register: bool = True) -> None:
         spec = entry.active_spec or entry.spec
