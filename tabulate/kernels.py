@@ -38,12 +38,12 @@ def _unit(x, y, z):
     if s == 0.0:
         return 0.0, 0.0, 1.0, False
     if s < 1e-150 or s > 1e150:  # rescale first where the squares would under/overflow
-        inv = 1.0 / s
-        x *= inv
-        y *= inv
-        z *= inv
+        x /= s  # a division: 1 / s overflows for subnormal s
+        y /= s
+        z /= s
     inv = 1.0 / math.sqrt(x * x + y * y + z * z)
-    return x * inv, y * inv, z * inv, z > 0.0
+    z *= inv
+    return x * inv, y * inv, z, z > 0.0
 
 
 # atan(x) = x + x^3 p(x^2) on [0, 1]: least-squares fit of degree 12 in x^2, fitted for
@@ -57,21 +57,22 @@ _ATAN_P = (-0.3333333328536255, 0.19999996192799668, -0.14285607071853584, 0.111
 
 @njit(cache=True, inline="always")
 def _atan01(x):
-    """atan(x) for x in [0, 1]."""
+    """atan(x) for x in [0, 1]; the polynomial by Estrin's scheme (pairs, then powers of
+    z^2), so that its terms are computed side by side instead of in one chain."""
     z = x * x
-    p = _A12
-    p = p * z + _A11
-    p = p * z + _A10
-    p = p * z + _A9
-    p = p * z + _A8
-    p = p * z + _A7
-    p = p * z + _A6
-    p = p * z + _A5
-    p = p * z + _A4
-    p = p * z + _A3
-    p = p * z + _A2
-    p = p * z + _A1
-    p = p * z + _A0
+    z2 = z * z
+    z4 = z2 * z2
+    z8 = z4 * z4
+    b0 = _A0 + _A1 * z
+    b1 = _A2 + _A3 * z
+    b2 = _A4 + _A5 * z
+    b3 = _A6 + _A7 * z
+    b4 = _A8 + _A9 * z
+    b5 = _A10 + _A11 * z
+    c0 = b0 + b1 * z2
+    c1 = b2 + b3 * z2
+    c2 = b4 + b5 * z2 + _A12 * z4
+    p = c0 + c1 * z4 + c2 * z8
     return x + x * z * p
 
 
@@ -168,44 +169,48 @@ def _interp(theta_h, theta_d, phi_d, packed, sqrt_map, out, row, missing):
     if k1 >= npd:
         k1 -= npd
     shared = n2 != 2 * nc
-    if nc == 3:  # RGB unrolled; one shared weight is 16 bytes per bin, three 24
-        w1 = 3 if shared else 4
-        w2 = 3 if shared else 5
-        a0 = a1 = a2 = s0 = s1 = s2 = 0.0
+    # nested linear blends (phi_d, then theta_d, then theta_h): the sums are a tree of
+    # depth 3 rather than a chain of 8
+    up_ = 1.0 - tp
+    ud_ = 1.0 - td
+    uh_ = 1.0 - th
+    if nc == 3 and shared:  # RGB unrolled, one weight sum: 16 bytes per bin
+        a0 = a1 = a2 = s0 = 0.0
         for a in range(2):
             ih = h1 if a else h0
-            wa = th if a else 1.0 - th
-            for b in range(2):
-                jd = d1 if b else d0
-                wb = wa * (td if b else 1.0 - td)
-                for e in range(2):
-                    kp = k1 if e else k0
-                    w = wb * (tp if e else 1.0 - tp)
-                    a0 += w * packed[ih, jd, kp, 0]
-                    a1 += w * packed[ih, jd, kp, 1]
-                    a2 += w * packed[ih, jd, kp, 2]
-                    s0 += w * packed[ih, jd, kp, 3]
-                    s1 += w * packed[ih, jd, kp, w1]
-                    s2 += w * packed[ih, jd, kp, w2]
-        out[row, 0] = a0 / s0 if s0 > 0.0 else missing
-        out[row, 1] = a1 / s1 if s1 > 0.0 else missing
-        out[row, 2] = a2 / s2 if s2 > 0.0 else missing
+            r0 = packed[ih, d0, k0]
+            r1 = packed[ih, d0, k1]
+            q0 = packed[ih, d1, k0]
+            q1 = packed[ih, d1, k1]
+            x0 = ud_ * (up_ * r0[0] + tp * r1[0]) + td * (up_ * q0[0] + tp * q1[0])
+            x1 = ud_ * (up_ * r0[1] + tp * r1[1]) + td * (up_ * q0[1] + tp * q1[1])
+            x2 = ud_ * (up_ * r0[2] + tp * r1[2]) + td * (up_ * q0[2] + tp * q1[2])
+            x3 = ud_ * (up_ * r0[3] + tp * r1[3]) + td * (up_ * q0[3] + tp * q1[3])
+            wa = th if a else uh_
+            a0 += wa * x0
+            a1 += wa * x1
+            a2 += wa * x2
+            s0 += wa * x3
+        if s0 > 0.0:
+            out[row, 0] = a0 / s0
+            out[row, 1] = a1 / s0
+            out[row, 2] = a2 / s0
+        else:
+            out[row, 0] = out[row, 1] = out[row, 2] = missing
         return
-    for c in range(nc):
+    for c in range(nc):  # any other layout: the same blends, channel by channel
         wc = nc if shared else nc + c
         acc = 0.0
         wsum = 0.0
         for a in range(2):
             ih = h1 if a else h0
-            wa = th if a else 1.0 - th
-            for b in range(2):
-                jd = d1 if b else d0
-                wb = wa * (td if b else 1.0 - td)
-                for e in range(2):
-                    kp = k1 if e else k0
-                    w = wb * (tp if e else 1.0 - tp)
-                    acc += w * packed[ih, jd, kp, c]
-                    wsum += w * packed[ih, jd, kp, wc]
+            wa = th if a else uh_
+            r0 = packed[ih, d0, k0]
+            r1 = packed[ih, d0, k1]
+            q0 = packed[ih, d1, k0]
+            q1 = packed[ih, d1, k1]
+            acc += wa * (ud_ * (up_ * r0[c] + tp * r1[c]) + td * (up_ * q0[c] + tp * q1[c]))
+            wsum += wa * (ud_ * (up_ * r0[wc] + tp * r1[wc]) + td * (up_ * q0[wc] + tp * q1[wc]))
         out[row, c] = acc / wsum if wsum > 0.0 else missing
 
 

@@ -56,3 +56,20 @@ def test_prepare_sample_args_matches_the_definition(n, rng):
     want_u = np.clip(np.where(finite[:, None], u, 0.0), 0.0, np.nextafter(1.0, 0.0))
     assert np.array_equal(got_u, want_u)
     assert got_u.max() < 1.0
+
+
+def test_table_kernels_unit_agrees_with_normalize(rng):
+    """The per-query normalisation inside the table's kernels (tabulate.kernels._unit)
+    gives frame.normalize's direction to rounding and the same validity, on the same
+    adversarial rows (subnormal components once came back NaN and counted as valid)."""
+    from tabulate.kernels import _unit
+
+    w = np.concatenate([adversarial(rng, 400), [[5e-324, 5e-324, 5e-324], [0.0, 1.0, 5e-324],
+                                                [1e-300, 0.0, 1e-300], [1e300, 1e300, 1e300]]])
+    unit, ok = frame.normalize(w)
+    up = ok & (unit[:, 2] > 0)
+    for row, want, valid in zip(w, unit, up):
+        x, y, z, good = _unit(*row)
+        assert good == valid, row
+        if valid:
+            assert np.allclose((x, y, z), want, rtol=4e-16, atol=0), row
