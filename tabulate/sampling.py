@@ -32,17 +32,24 @@ are uniform on [0, pi] (g is symmetric in phi_h -> -phi_h once phi_o = 0).
 
 For each slice theta_o^s, g is evaluated at the grid's vertices (with the table's own
 lookup) and interpolated *bilinearly* in (v, phi): a continuous, piecewise-bilinear
-density, normalised to 1 over (v, phi) in [0, 1] x [0, pi]. It is sampled exactly by
-inversion: the marginal over v is piecewise linear (node values = the rows' integrals
-over phi), so v is drawn by solving a quadratic in the chosen cell; given v, the
-conditional over phi is the linear blend of the two neighbouring rows, piecewise linear
-in phi, drawn the same way (the marginal-conditional scheme of Mitsuba 3's
-``MarginalContinuous2D``, after Dupuy & Jakob 2018). A random sign gives phi_h in
-(-pi, pi], and the density of h is F(v, phi) / 2.
+density, normalised to 1 over (v, phi) in [0, 1] x [0, pi]. It is sampled exactly: the
+marginal over v is piecewise linear (node values = the rows' integrals m_i over phi),
+and a cell i is chosen by inverting it (index table, then a short walk). Within the
+cell the density is (1 - tv) F_i(phi) + tv F_{i+1}(phi), tv the fraction across the
+cell: a mixture of two parts, of masses in the ratio m_i : m_{i+1}. What is left of the
+cell's uniform chooses the part and tv in it (density 2 (1 - tv), tv = 1 - sqrt(1 - xi),
+or 2 tv, tv = sqrt(xi)), and phi is drawn from that part's row by inverting its
+piecewise-linear integral (a quadratic in the cell). This gives the same density as the
+marginal-conditional scheme of Mitsuba 3's ``MarginalContinuous2D`` (after Dupuy &
+Jakob 2018), where the conditional at v is the blend of the two rows, but tv and phi no
+longer depend on each other, so that their square roots are computed side by side. A
+random sign gives phi_h in (-pi, pi], and the density of h is F(v, phi) / 2.
 
-Viewing angles between slices: with theta_o^s <= theta_o < theta_o^{s+1} and
-t = (theta_o - theta_o^s) / (theta_o^{s+1} - theta_o^s), slice s + 1 is chosen with
-probability t and slice s with 1 - t; the density is the same mixture, so it stays exact.
+Viewing angles between slices: with cos theta_o^s >= cos theta_o > cos theta_o^{s+1}
+and t = (cos theta_o^s - cos theta_o) / (cos theta_o^s - cos theta_o^{s+1}), slice
+s + 1 is chosen with probability t and slice s with 1 - t; the density is the same
+mixture, so it stays exact. (t is linear in the cosine, so that a view's slices come
+from wo's z by an index table, :func:`slice_table`, without an arccosine.)
 Beyond the last slice (``THETA_O_MAX``) the last slice is used alone. At theta_o = 0,
 phi_o is undefined; the slice there is radially symmetric and any rotation (phi_o = 0)
 is used.
@@ -90,6 +97,8 @@ DEFENSIVE = 0.02
 #: theta_o of the last slice (radians); wo closer to the horizon uses that slice
 THETA_O_MAX = math.radians(89.0)
 MIN_RESOLUTION = (4, 16, 8)
+#: bins of the slices' index table over cos theta_o
+SLICE_GUIDE = 1024
 
 _lock = threading.Lock()
 
@@ -119,11 +128,13 @@ def index_dtype(cells: int) -> np.dtype:
 
 
 def structure_bytes(slices: int, n_v: int, n_phi: int) -> int:
-    """Bytes of a structure of this resolution (FC, T, M float64; index tables of the
-    smallest type, :func:`index_dtype`)."""
-    f64 = 2 * slices * (n_v + 1) * (n_phi + 1) + 2 * slices * (n_v + 1) + slices + n_v + 1 + 2 * (n_phi + 1)
+    """Bytes of a structure of this resolution (FC, T, M and the node arrays float64;
+    index tables of the smallest type, :func:`index_dtype`)."""
+    f64 = (2 * slices * (n_v + 1) * (n_phi + 1) + 2 * slices * (n_v + 1) + 3 * slices
+           + 3 * (n_v + 1) + 2 * (n_phi + 1))
     return (8 * f64 + index_dtype(n_v).itemsize * slices * n_v
-            + index_dtype(n_phi).itemsize * slices * (n_v + 1) * n_phi)
+            + index_dtype(n_phi).itemsize * slices * (n_v + 1) * n_phi
+            + index_dtype(slices).itemsize * SLICE_GUIDE)
 
 
 def resolution_for(table_bytes: int, slices=DEFAULT_SLICES, n_v=DEFAULT_N_V, n_phi=DEFAULT_N_PHI):
@@ -155,6 +166,9 @@ class SamplingStructure:
 
     nodes: np.ndarray     # (S,) theta_o of the slices
     vnodes: np.ndarray    # (n_v + 1,)
+    SN: np.ndarray        # (S, 2) cos theta_o of the slices, inverse steps
+    SG: np.ndarray        # (SLICE_GUIDE,) index table of the slices over cos theta_o
+    VN: np.ndarray        # (n_v + 1, 2) vnodes, inverse cell widths
     FC: np.ndarray        # (S, n_v + 1, n_phi + 1, 2) running integrals over phi, densities
     T: np.ndarray         # (S, n_v + 1) the rows' totals
     M: np.ndarray         # (S, n_v + 1) running integrals over v
@@ -173,8 +187,23 @@ class SamplingStructure:
 
     @property
     def nbytes(self) -> int:
-        return int(sum(a.nbytes for a in (self.nodes, self.vnodes, self.FC, self.T, self.M,
-                                          self.GV, self.GP, self.CS)))
+        return int(sum(a.nbytes for a in (self.nodes, self.vnodes, self.SN, self.SG, self.VN, self.FC,
+                                          self.T, self.M, self.GV, self.GP, self.CS)))
+
+
+def slice_table(nodes: np.ndarray, bins: int = None):
+    """``SN`` (S, 2): cos theta_o per slice and 1 / (cos theta_s - cos theta_s+1) (0 for the
+    last), and ``SG`` (bins,): per bin k of cos theta_o in [0, 1] (width 1 / bins) the
+    slice s <= S - 2 with cos theta_s >= (k + 1) / bins > cos theta_s+1 (the lowest slice any
+    view in the bin needs; the kernel walks forward from it)."""
+    bins = SLICE_GUIDE if bins is None else int(bins)
+    c = np.cos(nodes)
+    c[0] = 1.0
+    inv = np.zeros_like(c)
+    inv[:-1] = 1.0 / (c[:-1] - c[1:])
+    top = (np.arange(bins) + 1.0) / bins
+    lo = np.clip(np.searchsorted(-c, -top, side="right") - 1, 0, len(c) - 2)
+    return np.ascontiguousarray(np.stack([c, inv], axis=1)), lo.astype(index_dtype(len(c)))
 
 
 def _normalise(g, vnodes, n_phi):
@@ -218,7 +247,11 @@ def build(table, resolution=None, defensive: float = DEFENSIVE) -> SamplingStruc
     FC = np.ascontiguousarray(np.stack([C, g], axis=-1))
     phi = np.pi * np.arange(n_phi + 1) / n_phi
     CS = np.ascontiguousarray(np.stack([np.cos(phi), np.sin(phi)], axis=1))
-    return SamplingStructure(nodes, vn, FC, np.ascontiguousarray(C[:, :, -1]), np.ascontiguousarray(M[:, 0]),
+    SN, SG = slice_table(nodes)
+    VN = np.zeros((n_v + 1, 2))
+    VN[:, 0] = vn
+    VN[:-1, 1] = 1.0 / np.diff(vn)
+    return SamplingStructure(nodes, vn, SN, SG, VN, FC, np.ascontiguousarray(C[:, :, -1]), np.ascontiguousarray(M[:, 0]),
                              np.ascontiguousarray(GV), GP, CS, float(defensive), table.interpolation,
                              time.perf_counter() - t0, int(empty.sum()))
 
@@ -267,7 +300,7 @@ def sample(table, wo, u, structure: SamplingStructure | None = None) -> Sample:
     u = _rows(u, "u")
     _check_rows(wo, u, "wo", "u")
     s = structure_for(table) if structure is None else structure
-    wi, pdf, weight = sk.sample_directions(wo, u, s.nodes, s.vnodes, s.FC, s.T, s.M, s.GV, s.GP, s.CS,
+    wi, pdf, weight = sk.sample_directions(wo, u, s.SN, s.SG, s.VN, s.FC, s.T, s.M, s.GV, s.GP, s.CS,
                                            s.defensive, *lookup_arrays(table))
     return Sample(wi, pdf, weight)
 
@@ -278,4 +311,4 @@ def pdf(table, wi, wo, structure: SamplingStructure | None = None) -> np.ndarray
     wo = _rows(frame.as_directions(wo), "wo")
     _check_rows(wi, wo, "wi", "wo")
     s = structure_for(table) if structure is None else structure
-    return sk.pdf_directions(wi, wo, s.nodes, s.vnodes, s.FC, s.defensive, *lookup_arrays(table))
+    return sk.pdf_directions(wi, wo, s.SN, s.SG, s.VN, s.FC, s.defensive, *lookup_arrays(table))

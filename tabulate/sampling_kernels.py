@@ -9,8 +9,11 @@ weight is exactly ``eval * cos / pdf``.
 Array layout of a structure with S theta_o slices, a v grid of ``n_v`` cells and a phi
 grid of ``n_phi`` cells (phi in [0, pi], mirrored):
 
-* ``nodes`` (S,): the slices' theta_o, increasing, ``nodes[0] = 0``;
-* ``vnodes`` (n_v + 1,): v = 1 - cos theta_h at theta_h = pi/2 (i / n_v)^2;
+* ``SN`` (S, 2): per slice cos theta_o and the inverse of the cosine's step to the next
+  slice (0 for the last); the slices' theta_o increase from 0;
+* ``SG`` (K,): index table of the slices over cos theta_o in [0, 1] (K equal bins);
+* ``VN`` (n_v + 1, 2): per v node v = 1 - cos theta_h at theta_h = pi/2 (i / n_v)^2 and
+  the inverse of the cell's width (0 after the last node);
 * ``FC`` (S, n_v + 1, n_phi + 1, 2): per vertex the running integral C of its row of the
   normalised densities over phi, then the density F itself (side by side, so that the
   search over a row and the density it needs next share cache lines);
@@ -31,8 +34,6 @@ from .kernels import _atan2_fast, _halfdiff, _interp, _unit
 
 HALF_PI = 0.5 * math.pi
 INV_PI = 1.0 / math.pi
-#: r is kept strictly below a cumulative total by this factor (one ulp below 1)
-_BELOW_ONE = 1.0 - 2.0 ** -52
 
 
 # -- the table lookup, with its support -----------------------------------------------------
@@ -149,19 +150,19 @@ def guide_tables(cdf, n_guide, out):
 
 # -- shared pieces of sample and pdf --------------------------------------------------------
 @njit(cache=True, inline="always")
-def _slice(theta_o, nodes):
-    """Neighbouring slices (s0, s1) and the weight t of s1 for viewing angle theta_o.
+def _slice(oz, SN, SG):
+    """Neighbouring slices (s0, s1) and the weight t of s1 for a view of cos theta_o = oz.
 
-    The nodes are theta_max (1 - (1 - x)^2) at x = s / (S - 1) (see
-    :func:`tabulate.sampling.slice_angles`), so the cell is found without a search:
-    x = 1 - sqrt(1 - theta_o / theta_max). t is linear in theta_o within the cell."""
-    ns = nodes.shape[0]
-    top = nodes[ns - 1]
-    if theta_o >= top:
+    The cell comes from the index table ``SG`` over oz and a short forward walk; t is
+    linear in cos theta_o within the cell (0 at theta_o = 0, the first slice)."""
+    ns = SN.shape[0]
+    if not oz > SN[ns - 1, 0]:  # (NaN included: no index is ever made from it)
         return ns - 1, ns - 1, 0.0
-    x = 1.0 - math.sqrt(max(1.0 - theta_o / top, 0.0))
-    lo = min(max(int(x * (ns - 1)), 0), ns - 2)
-    t = (theta_o - nodes[lo]) / (nodes[lo + 1] - nodes[lo])
+    k = SG.shape[0]
+    lo = np.int64(SG[min(int(oz * k), k - 1)])
+    while lo < ns - 2 and SN[lo + 1, 0] >= oz:
+        lo += 1
+    t = (SN[lo, 0] - oz) * SN[lo, 1]
     return lo, lo + 1, min(max(t, 0.0), 1.0)
 
 
@@ -170,8 +171,9 @@ def _azimuth(ox, oy):
     """cos, sin of phi_o (phi_o = 0 at normal view, where it is undefined)."""
     r = math.sqrt(ox * ox + oy * oy)
     if r > 0.0:
-        return ox / r, oy / r, r
-    return 1.0, 0.0, 0.0
+        inv = 1.0 / r
+        return ox * inv, oy * inv
+    return 1.0, 0.0
 
 
 @njit(cache=True, inline="always")
@@ -181,13 +183,13 @@ def _bilinear(FC, s, i, j, tv, tp):
 
 
 @njit(cache=True, inline="always")
-def _mixture_pdf(ix, iy, iz, ox, oy, oz, nodes, vnodes, FC, eps):
+def _mixture_pdf(ix, iy, iz, ox, oy, oz, SN, SG, VN, FC, eps):
     """Solid-angle density of wi (unit, above the horizon) for unit wo, before the
     support test: (1 - eps) p_grid + eps cos(theta_i) / pi."""
     n_v = FC.shape[1] - 1
     n_phi = FC.shape[2] - 1
-    cp, sp, rho_o = _azimuth(ox, oy)
-    s0, s1, t = _slice(_atan2_fast(rho_o, oz), nodes)
+    cp, sp = _azimuth(ox, oy)
+    s0, s1, t = _slice(oz, SN, SG)
     hx = ix + ox
     hy = iy + oy
     hz = iz + oz
@@ -200,8 +202,7 @@ def _mixture_pdf(ix, iy, iz, ox, oy, oz, nodes, vnodes, FC, eps):
     phi = abs(_atan2_fast(ly, lx))
     a = math.sqrt(theta_h / HALF_PI) * n_v
     i = min(int(a), n_v - 1)
-    tv = (v - vnodes[i]) / (vnodes[i + 1] - vnodes[i])
-    tv = min(max(tv, 0.0), 1.0)
+    tv = min(max((v - VN[i, 0]) * VN[i, 1], 0.0), 1.0)
     b = phi * INV_PI * n_phi
     j = min(int(b), n_phi - 1)
     tp = min(max(b - j, 0.0), 1.0)
@@ -234,10 +235,10 @@ def _guided_row(FC, s, i, guide, n, r, g):
 
 
 @njit(cache=True, inline="always")
-def _linear_inverse(a, b, w, r):
-    """Fraction x in [0, 1] of a cell of width w whose density is linear from a to b, at
-    which the integral from the cell's start reaches r: w (a x + (b - a) x^2 / 2) = r."""
-    q = r / w
+def _linear_inverse(a, b, inv_w, r):
+    """Fraction x in [0, 1] of a cell of width w = 1 / inv_w whose density is linear from
+    a to b, at which the integral from the cell's start reaches r: w (a x + (b - a) x^2 / 2) = r."""
+    q = r * inv_w
     disc = a * a + 2.0 * (b - a) * q
     den = a + math.sqrt(max(disc, 0.0))
     if den <= 0.0:
@@ -246,43 +247,39 @@ def _linear_inverse(a, b, w, r):
 
 
 @njit(cache=True, inline="always")
-def _sample_half(s, u1, u2, x, vnodes, FC, T, M, GV, GP):
+def _sample_half(s, u1, u2, VN, FC, T, M, GV, GP, inv_dphi):
     """(v, phi) of the half vector from slice s, phi in [0, pi], by the bilinear sampler,
-    with the cell (i, j) it lies in, its fractions (tv, tp) there, and what is left of
-    the uniform ``x`` after choosing a row.
+    with the cell (i, j) it lies in and its fractions (tv, tp) there.
 
-    v by inversion of the piecewise-linear marginal; then, at that v, the conditional
-    over phi is the blend (1 - tv) F_i + tv F_{i+1} of two rows, sampled as the mixture
-    it is: row i with probability (1 - tv) m_i / ((1 - tv) m_i + tv m_{i+1}) (m the rows'
-    integrals), then phi by inversion of that row's piecewise-linear distribution."""
+    Within cell i of the v grid the density is (1 - tv) F_i(phi) + tv F_{i+1}(phi): a
+    mixture of two parts of masses proportional to the rows' integrals m_i and m_{i+1}.
+    u1 chooses the cell by inversion of the piecewise-linear marginal (cell mass
+    dv (m_i + m_{i+1}) / 2), and what is left of it chooses the part and tv in it
+    (density 2 (1 - tv) or 2 tv: tv = 1 - sqrt(1 - xi) or sqrt(xi)); u2 then gives phi by
+    inversion of that part's row, piecewise linear. tv and phi do not depend on each
+    other, so the two square roots are computed side by side."""
     n_v = FC.shape[1] - 1
     n_phi = FC.shape[2] - 1
     r = u1 * M[s, n_v]
     i = _guided_m(M, s, GV, n_v, r, min(int(u1 * GV.shape[1]), GV.shape[1] - 1))
-    dv = vnodes[i + 1] - vnodes[i]
     ma = T[s, i]
     mb = T[s, i + 1]
-    tv = _linear_inverse(ma, mb, dv, r - M[s, i])
-    v = vnodes[i] + tv * dv
-    wa = (1.0 - tv) * ma
-    total = wa + tv * mb
-    if not total > 0.0:  # a point of zero density (probability 0): any phi will do
+    y = 2.0 * (r - M[s, i]) * VN[i, 1]  # in [0, ma + mb): part i below ma, part i + 1 above
+    if not ma + mb > 0.0:  # a cell of zero density (probability 0): any point will do
         b = u2 * n_phi
         j = min(int(b), n_phi - 1)
-        return v, i, tv, j, min(max(b - j, 0.0), 1.0), x
-    pa = wa / total
-    if x < pa:
+        return VN[i, 0], i, 0.0, j, min(max(b - j, 0.0), 1.0)
+    if y < ma:
         row = i
-        x = x / pa
+        tv = 1.0 - math.sqrt(max(1.0 - y / ma, 0.0))
     else:
         row = i + 1
-        x = (x - pa) / (1.0 - pa)
-    x = min(x, _BELOW_ONE)
+        tv = math.sqrt(min(max((y - ma) / mb, 0.0), 1.0))
+    v = VN[i, 0] + tv * (VN[i + 1, 0] - VN[i, 0])
     r2 = u2 * T[s, row]
     j = _guided_row(FC, s, row, GP, n_phi, r2, min(int(u2 * GP.shape[2]), GP.shape[2] - 1))
-    dphi = math.pi / n_phi
-    tp = _linear_inverse(FC[s, row, j, 1], FC[s, row, j + 1, 1], dphi, r2 - FC[s, row, j, 0])
-    return v, i, tv, j, tp, x
+    tp = _linear_inverse(FC[s, row, j, 1], FC[s, row, j + 1, 1], inv_dphi, r2 - FC[s, row, j, 0])
+    return v, i, tv, j, tp
 
 
 @njit(cache=True, inline="always")
@@ -326,7 +323,7 @@ def _cosine_direction(u1, u2):
 
 # -- the passes ---------------------------------------------------------------------------
 @njit(parallel=True, cache=True)
-def sample_directions(wo, u, nodes, vnodes, FC, T, M, GV, GP, CS, eps, values, packed, sqrt_map, nearest):
+def sample_directions(wo, u, SN, SG, VN, FC, T, M, GV, GP, CS, eps, values, packed, sqrt_map, nearest):
     """wi, pdf, weight for (raw) ``wo`` (No, 3) and ``u`` (Nu, 3); No = Nu or one is 1.
 
     Two loops: the first samples wi and its pdf, the second looks up the table for the
@@ -339,6 +336,8 @@ def sample_directions(wo, u, nodes, vnodes, FC, T, M, GV, GP, CS, eps, values, p
     nc = values.shape[3]
     n_phi = FC.shape[2] - 1
     dphi = math.pi / n_phi
+    inv_dphi = n_phi / math.pi
+    inv_grid = 1.0 / (1.0 - eps)
     wi = np.zeros((n, 3))
     pdf = np.zeros(n)
     weight = np.zeros((n, nc))
@@ -364,18 +363,20 @@ def sample_directions(wo, u, nodes, vnodes, FC, T, M, GV, GP, CS, eps, values, p
             s0 = s1 = i = j = 0
             t = tv = tp = 0.0
         else:
-            x = (u0 - eps) / (1.0 - eps)
-            cp, sp, rho_o = _azimuth(ox, oy)
-            s0, s1, t = _slice(_atan2_fast(rho_o, oz), nodes)
+            # u0 beyond eps chooses the slice (s1 with probability t), then the half of
+            # the mirrored phi range [-pi, pi] (the upper half of what is left)
+            x = (u0 - eps) * inv_grid
+            cp, sp = _azimuth(ox, oy)
+            s0, s1, t = _slice(oz, SN, SG)
             if x < t:
                 s = s1
-                x = x / t
+                mirror = x >= 0.5 * t
             else:
                 s = s0
-                x = (x - t) / (1.0 - t)
-            v, i, tv, j, tp, x = _sample_half(s, u1, u2, x, vnodes, FC, T, M, GV, GP)
+                mirror = x - t >= 0.5 * (1.0 - t)
+            v, i, tv, j, tp = _sample_half(s, u1, u2, VN, FC, T, M, GV, GP, inv_dphi)
             sphi, cphi = _sincos_cell(j, tp, dphi, CS)
-            if x >= 0.5:
+            if mirror:
                 sphi = -sphi
             ct = 1.0 - v
             st = math.sqrt(max(v * (2.0 - v), 0.0))
@@ -402,7 +403,7 @@ def sample_directions(wo, u, nodes, vnodes, FC, T, M, GV, GP, CS, eps, values, p
             hz = iz + oz
             p = (1.0 - eps) * 0.25 * g / math.sqrt(hx * hx + hy * hy + hz * hz) + eps * iz * INV_PI
         else:
-            p = _mixture_pdf(ix, iy, iz, ox, oy, oz, nodes, vnodes, FC, eps)
+            p = _mixture_pdf(ix, iy, iz, ox, oy, oz, SN, SG, VN, FC, eps)
         if not (p > 0.0 and math.isfinite(p)):
             continue
         wi[q, 0] = ix
@@ -431,7 +432,7 @@ def sample_directions(wo, u, nodes, vnodes, FC, T, M, GV, GP, CS, eps, values, p
 
 
 @njit(parallel=True, cache=True)
-def pdf_directions(wi, wo, nodes, vnodes, FC, eps, values, packed, sqrt_map, nearest):
+def pdf_directions(wi, wo, SN, SG, VN, FC, eps, values, packed, sqrt_map, nearest):
     """The density of :func:`sample_directions` at each (raw) pair; (N,), 0 where invalid,
     below the horizon, or where the table has no measured value."""
     n = wo.shape[0] if wi.shape[0] == 1 else wi.shape[0]  # a one-row side broadcasts
@@ -446,7 +447,7 @@ def pdf_directions(wi, wo, nodes, vnodes, FC, eps, values, packed, sqrt_map, nea
         ox, oy, oz, oko = _unit(wo[b, 0], wo[b, 1], wo[b, 2])
         if not (oki and oko):
             continue
-        p = _mixture_pdf(ix, iy, iz, ox, oy, oz, nodes, vnodes, FC, eps)
+        p = _mixture_pdf(ix, iy, iz, ox, oy, oz, SN, SG, VN, FC, eps)
         if not (p > 0.0 and math.isfinite(p)):
             continue
         if _lookup(ix, iy, iz, ox, oy, oz, values, packed, sqrt_map, nearest, scratch, q):

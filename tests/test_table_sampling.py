@@ -268,3 +268,27 @@ def test_normal_view_is_radially_symmetric(table_of):
     counts, _ = np.histogram(phi, bins=16, range=(-np.pi, np.pi))
     expected = n / 16
     assert np.sum((counts - expected) ** 2 / expected) < 45  # chi2, 15 dof, p ~ 1e-4
+
+
+@pytest.mark.parametrize("slices", [2, 4, 32, 100])
+def test_slice_index_table_finds_the_neighbouring_slices(slices):
+    """The kernels' slice choice (index table over cos theta_o, then a forward walk)
+    against a search written from its definition: s0 the last slice whose cosine is
+    >= cos theta_o, t linear in the cosine, the last slice alone beyond it."""
+    from tabulate import sampling_kernels as sk
+
+    nodes = sampling.slice_angles(slices)
+    SN, SG = sampling.slice_table(nodes)
+    c = np.cos(nodes)
+    oz = np.concatenate([np.linspace(0.0, 1.0, 20001), c, np.nextafter(c, 2.0), np.nextafter(c, -1.0),
+                         [1e-300, 5e-324, 1.0]])
+    for z in oz[(oz >= 0) & (oz <= 1)]:
+        s0, s1, t = sk._slice(z, SN, SG)
+        if z <= c[-1]:
+            assert (s0, s1, t) == (slices - 1, slices - 1, 0.0)
+            continue
+        lo = min(int(np.nonzero(c >= z)[0].max()), slices - 2)
+        assert (s0, s1) == (lo, lo + 1), z
+        assert t == pytest.approx(np.clip((c[lo] - z) / (c[lo] - c[lo + 1]), 0, 1), abs=1e-12)
+    assert sk._slice(1.0, SN, SG) == (0, 1, 0.0)  # normal view: the first slice alone
+    assert sk._slice(np.nan, SN, SG)[:2] == (slices - 1, slices - 1)
