@@ -3,9 +3,9 @@
 One kernel per hot path: the table's ``eval`` (both interpolations) runs here for the
 service, the benchmark, the tests and the command line alike.
 
-The conversion to half/difference angles repeats :func:`models.halfdiff.to_halfdiff`
-(atan2 forms, cos/sin of theta_h and phi_h from the components of h) inside the loop so
-that a query costs one pass over memory. The linear lookup reads one packed float32
+The conversion to half/difference angles runs inside the loop so that a query costs one
+pass over memory: for MERL's nearest lookup as :func:`models.halfdiff.to_halfdiff` does
+it, for the linear lookup by shorter forms of the same angles (:func:`_halfdiff`). The linear lookup reads one packed float32
 array holding c f per channel and the bin weight c (0 where not valid; one weight for
 all channels when they are measured in the same bins, 16 bytes per RGB bin), so the 8
 neighbours are gathered without branches and mostly from one cache line per
@@ -98,30 +98,49 @@ def _atan2_fast(y, x):
 
 @njit(cache=True, inline="always")
 def _halfdiff(ix, iy, iz, ox, oy, oz, exact):
-    """(theta_h, theta_d, phi_d) of unit wi, wo above the horizon (phi_d unfolded)."""
+    """(theta_h, theta_d, phi_d) of unit wi, wo above the horizon (phi_d unfolded).
+
+    ``exact``: :func:`models.halfdiff.to_halfdiff`'s construction (wi rotated into the
+    half vector's frame) with libm's atan2, for MERL's bin-for-bin lookup. Otherwise the
+    same angles from shorter chains, for the linear lookup: theta_d = atan2(|wi x wo|,
+    1 + wi.wo) (as wi.h = (1 + wi.wo) / |h|, |wi x h| = |wi x wo| / |h|), and phi_d from
+    wi's components in that frame scaled by rho |h| > 0 (atan2 needs only their ratio),
+    with the polynomial atan2."""
     hx = ix + ox
     hy = iy + oy
     hz = iz + oz
-    rho = math.sqrt(hx * hx + hy * hy)
-    length = math.sqrt(rho * rho + hz * hz)
-    if rho > 0.0:
-        inv_rho = 1.0 / rho
-        cp = hx * inv_rho
-        sp = hy * inv_rho
-    else:
-        cp = 1.0
-        sp = 0.0
-    inv_len = 1.0 / length
-    ct = hz * inv_len
-    st = rho * inv_len
-    x = cp * ix + sp * iy
-    y = -sp * ix + cp * iy
-    dx = ct * x - st * iz
-    dz = st * x + ct * iz
-    rd = math.sqrt(dx * dx + y * y)
     if exact:
+        rho = math.sqrt(hx * hx + hy * hy)
+        length = math.sqrt(rho * rho + hz * hz)
+        if rho > 0.0:
+            inv_rho = 1.0 / rho
+            cp = hx * inv_rho
+            sp = hy * inv_rho
+        else:
+            cp = 1.0
+            sp = 0.0
+        inv_len = 1.0 / length
+        ct = hz * inv_len
+        st = rho * inv_len
+        x = cp * ix + sp * iy
+        y = -sp * ix + cp * iy
+        dx = ct * x - st * iz
+        dz = st * x + ct * iz
+        rd = math.sqrt(dx * dx + y * y)
         return math.atan2(rho, hz), math.atan2(rd, dz), math.atan2(y, dx)
-    return _atan2_fast(rho, hz), _atan2_fast(rd, dz), _atan2_fast(y, dx)
+    rho2 = hx * hx + hy * hy
+    rho = math.sqrt(rho2)
+    cx = iy * oz - iz * oy
+    cy = iz * ox - ix * oz
+    cz = ix * oy - iy * ox
+    theta_d = _atan2_fast(math.sqrt(cx * cx + cy * cy + cz * cz), 1.0 + (ix * ox + iy * oy + iz * oz))
+    if rho > 0.0:
+        y = (hx * iy - hy * ix) * math.sqrt(rho2 + hz * hz)
+        dx = hz * (hx * ix + hy * iy) - rho2 * iz
+    else:  # h = n: the frame is the surface's own (phi_h = 0)
+        y = iy
+        dx = ix
+    return _atan2_fast(rho, hz), theta_d, _atan2_fast(y, dx)
 
 
 @njit(cache=True, inline="always")

@@ -86,3 +86,36 @@ def test_no_warnings_and_shapes():
     h, d = half_diff_vectors(np.array([0.2]), np.array([0.3]), np.array([0.4]))
     assert np.allclose(h, [[np.sin(0.2), 0, np.cos(0.2)]])
     assert np.allclose(d, [[np.sin(0.3) * np.cos(0.4), np.sin(0.3) * np.sin(0.4), np.cos(0.3)]])
+
+
+def test_table_kernel_angles_agree_with_to_halfdiff():
+    """Both forms of the table kernels' conversion (tabulate.kernels._halfdiff: MERL's
+    exact one, and the shorter one of the linear lookup) against to_halfdiff, on random
+    pairs and on the special ones: h along the normal (phi_h undefined), wi = wo
+    (theta_d = 0), grazing, and nearly opposite azimuths."""
+    from tabulate.kernels import _halfdiff
+
+    rng = np.random.default_rng(12)
+    z = rng.uniform(1e-6, 1.0, (2000, 2))
+    phi = rng.uniform(-np.pi, np.pi, (2000, 2))
+    r = np.sqrt(1.0 - z * z)
+    wi = np.stack([r[:, 0] * np.cos(phi[:, 0]), r[:, 0] * np.sin(phi[:, 0]), z[:, 0]], axis=1)
+    wo = np.stack([r[:, 1] * np.cos(phi[:, 1]), r[:, 1] * np.sin(phi[:, 1]), z[:, 1]], axis=1)
+    s60, c60 = np.sin(np.radians(60.0)), np.cos(np.radians(60.0))
+    special = [([s60, 0.0, c60], [-s60, 0.0, c60]),          # mirror pair: h = n
+               ([0.0, 0.0, 1.0], [0.0, 0.0, 1.0]),
+               ([0.3, -0.4, np.sqrt(0.75)], [0.3, -0.4, np.sqrt(0.75)]),  # wi = wo
+               ([1.0 - 1e-12, 0.0, np.sqrt(2e-12)], [0.0, 1.0 - 1e-12, np.sqrt(2e-12)]),
+               ([0.6, 1e-9, 0.8], [-0.6, 1e-9, 0.8])]
+    wi = np.concatenate([wi, [a for a, _ in special]])
+    wo = np.concatenate([wo, [b for _, b in special]])
+    wi /= np.linalg.norm(wi, axis=1, keepdims=True)
+    wo /= np.linalg.norm(wo, axis=1, keepdims=True)
+    th, _, td, pd = to_halfdiff(wi, wo)
+    for exact, tol in ((True, 1e-12), (False, 1e-10)):
+        got = np.array([_halfdiff(*a, *b, exact) for a, b in zip(wi, wo)])
+        np.testing.assert_allclose(got[:, 0], th, rtol=0, atol=tol)
+        np.testing.assert_allclose(got[:, 1], td, rtol=0, atol=tol)
+        well_defined = td > 1e-6  # phi_d of wi = h is arbitrary
+        dphi = np.angle(np.exp(1j * (got[:, 2] - pd)))[well_defined]
+        assert np.abs(dphi).max() < tol, np.abs(dphi).max()
