@@ -5,11 +5,11 @@ service, the benchmark, the tests and the command line alike.
 
 The conversion to half/difference angles runs inside the loop so that a query costs one
 pass over memory: for MERL's nearest lookup as :func:`models.halfdiff.to_halfdiff` does
-it, for the linear lookup by shorter forms of the same angles (:func:`_halfdiff`). The linear lookup reads one packed float32
-array holding c f per channel and the bin weight c (0 where not valid; one weight for
-all channels when they are measured in the same bins, 16 bytes per RGB bin), so the 8
-neighbours are gathered without branches and mostly from one cache line per
-(theta_h, theta_d) pair. Index conventions are those of
+it, for the linear lookup by shorter forms of the same angles (:func:`_halfdiff`). The
+linear lookup reads one packed float32 array holding c f per channel and the bin weight
+c (0 where not valid; one weight for all channels when they are measured in the same
+bins, 16 bytes per RGB bin), so the 8 neighbours are gathered without branches and
+mostly from one cache line per (theta_h, theta_d) pair. Index conventions are those of
 :mod:`tabulate.table` (bin centres at (i + 1/2) / n in the mapped coordinate).
 """
 

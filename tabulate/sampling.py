@@ -131,7 +131,7 @@ def structure_bytes(slices: int, n_v: int, n_phi: int) -> int:
     """Bytes of a structure of this resolution (FC, T, M and the node arrays float64;
     index tables of the smallest type, :func:`index_dtype`)."""
     f64 = (2 * slices * (n_v + 1) * (n_phi + 1) + 2 * slices * (n_v + 1) + 3 * slices
-           + 3 * (n_v + 1) + 2 * (n_phi + 1))
+           + 2 * (n_v + 1) + 2 * (n_phi + 1))
     return (8 * f64 + index_dtype(n_v).itemsize * slices * n_v
             + index_dtype(n_phi).itemsize * slices * (n_v + 1) * n_phi
             + index_dtype(slices).itemsize * SLICE_GUIDE)
@@ -165,10 +165,9 @@ class SamplingStructure:
     array layout in :mod:`tabulate.sampling_kernels`)."""
 
     nodes: np.ndarray     # (S,) theta_o of the slices
-    vnodes: np.ndarray    # (n_v + 1,)
     SN: np.ndarray        # (S, 2) cos theta_o of the slices, inverse steps
     SG: np.ndarray        # (SLICE_GUIDE,) index table of the slices over cos theta_o
-    VN: np.ndarray        # (n_v + 1, 2) vnodes, inverse cell widths
+    VN: np.ndarray        # (n_v + 1, 2) the v nodes (:func:`v_nodes`), inverse cell widths
     FC: np.ndarray        # (S, n_v + 1, n_phi + 1, 2) running integrals over phi, densities
     T: np.ndarray         # (S, n_v + 1) the rows' totals
     M: np.ndarray         # (S, n_v + 1) running integrals over v
@@ -187,11 +186,11 @@ class SamplingStructure:
 
     @property
     def nbytes(self) -> int:
-        return int(sum(a.nbytes for a in (self.nodes, self.vnodes, self.SN, self.SG, self.VN, self.FC,
+        return int(sum(a.nbytes for a in (self.nodes, self.SN, self.SG, self.VN, self.FC,
                                           self.T, self.M, self.GV, self.GP, self.CS)))
 
 
-def slice_table(nodes: np.ndarray, bins: int = None):
+def slice_table(nodes: np.ndarray, bins: int | None = None):
     """``SN`` (S, 2): cos theta_o per slice and 1 / (cos theta_s - cos theta_s+1) (0 for the
     last), and ``SG`` (bins,): per bin k of cos theta_o in [0, 1] (width 1 / bins) the
     slice s <= S - 2 with cos theta_s >= (k + 1) / bins > cos theta_s+1 (the lowest slice any
@@ -251,7 +250,7 @@ def build(table, resolution=None, defensive: float = DEFENSIVE) -> SamplingStruc
     VN = np.zeros((n_v + 1, 2))
     VN[:, 0] = vn
     VN[:-1, 1] = 1.0 / np.diff(vn)
-    return SamplingStructure(nodes, vn, SN, SG, VN, FC, np.ascontiguousarray(C[:, :, -1]), np.ascontiguousarray(M[:, 0]),
+    return SamplingStructure(nodes, SN, SG, VN, FC, np.ascontiguousarray(C[:, :, -1]), np.ascontiguousarray(M[:, 0]),
                              np.ascontiguousarray(GV), GP, CS, float(defensive), table.interpolation,
                              time.perf_counter() - t0, int(empty.sum()))
 

@@ -253,6 +253,7 @@ def test_structure_is_lazy_cached_and_small(table_of):
     assert st is sampling.structure_for(t) and st.interpolation == "linear"
     assert st.resolution == (sampling.DEFAULT_SLICES, sampling.DEFAULT_N_V, sampling.DEFAULT_N_PHI)
     assert st.nbytes <= 2 * t.values.nbytes
+    assert st.nbytes == sampling.structure_bytes(*st.resolution)  # the sizing rule's count
     near = t.with_interpolation("nearest")
     assert sampling.structure_for(near) is not st and sampling.structure_for(near).interpolation == "nearest"
     small = tabulate.bake({"model": "lambert"}, shape=(8, 8, 16), error_pairs=0)
