@@ -62,6 +62,32 @@ def test_large_batches_are_split_and_joined_in_order(url, rng):
     assert e.value.status == 413 and "5000" in str(e.value)
 
 
+@pytest.mark.parametrize("concurrency", [1, 2, 5])
+def test_split_batches_in_flight_come_back_in_order(url, rng, concurrency):
+    """Requests of one split batch sent ``concurrency`` at a time, each on its own
+    connection: the answer is the same as one request's, row for row."""
+    wi, wo = rng.normal(size=(4321, 3)), hemisphere(rng, 4321)
+    u = rng.random((4321, 3))
+    with Client(url, chunk_rows=500, concurrency=concurrency) as c:
+        p = c.pdf("white", wi, wo)
+        s = c.sample("rgb", wo, u)
+        whole = c.sample("rgb", wo[:4000], u[:4000])  # a smaller split: same rows, same answers
+    expect = np.where(wi[:, 2] > 0, wi[:, 2] / np.linalg.norm(wi, axis=1), 0) / np.pi
+    np.testing.assert_allclose(p, expect, rtol=1e-5, atol=1e-7)
+    np.testing.assert_array_equal(s.wi[:4000], whole.wi)
+    np.testing.assert_allclose(s.pdf, s.wi[:, 2] / np.pi, rtol=1e-5)
+
+
+def test_an_error_in_a_split_batch_is_raised_and_the_client_stays_usable(url, rng):
+    wi, wo = hemisphere(rng, 3000), hemisphere(rng, 3000)
+    with Client(url, chunk_rows=400, concurrency=3) as c:
+        with pytest.raises(NotFoundError, match="'nope' not found"):
+            c.eval("nope", wi, wo)
+        np.testing.assert_allclose(c.eval("white", wi, wo), 0.8 / np.pi, rtol=1e-6)
+    with pytest.raises(ValueError, match="at least 1"):
+        Client(url, concurrency=0)
+
+
 def test_errors_carry_the_server_message(url):
     with Client(url) as c:
         with pytest.raises(NotFoundError, match="'nope' not found"):

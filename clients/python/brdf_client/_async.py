@@ -46,17 +46,17 @@ class AsyncClient:
                 attempt += 1
 
     async def _query(self, op: str, material: str, a, b, params=None):
-        rows = common.query_rows(op, a, b)
+        a, b, n = common.query_sides(op, a, b)
         path = common.query_path(material, op)
 
-        async def one(chunk):
+        async def one(span):
             async with self._limit:
-                r = await self._request("POST", path, content=chunk.tobytes(), params=params,
+                rows = wire.pack_span(a, b, *span)
+                r = await self._request("POST", path, content=rows.tobytes(), params=params,
                                         headers={"Content-Type": wire.MEDIA_TYPE})
-            return wire.unpack(op, r.content, r.headers, len(chunk))
+            return wire.unpack(op, r.content, r.headers, len(rows))
 
-        chunks = list(wire.chunks(rows, self.chunk_rows)) if len(rows) else [rows]
-        parts = await asyncio.gather(*(one(c) for c in chunks))
+        parts = await asyncio.gather(*(one(s) for s in wire.spans(n, self.chunk_rows)))
         return wire.finish(op, wire.join(list(parts)))
 
     async def eval(self, material: str, wi, wo, cosine: bool = False):

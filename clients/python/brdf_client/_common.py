@@ -25,10 +25,9 @@ def quote(material: str) -> str:
     return _quote(str(material), safe="")
 
 
-def query_rows(op: str, a, b) -> np.ndarray:
-    if op == "sample":
-        return wire.pack(a, b, ("wo", "u"))
-    return wire.pack(a, b, ("wi", "wo"))
+def query_sides(op: str, a, b) -> tuple[np.ndarray, np.ndarray, int]:
+    """The two checked sides of a query (``wi, wo``, or ``wo, u`` for sample) and its rows."""
+    return wire.sides(a, b, ("wo", "u") if op == "sample" else ("wi", "wo"))
 
 
 def query_path(material: str, op: str) -> str:

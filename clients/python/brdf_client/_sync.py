@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from urllib.parse import urlencode
 
 import httpx
@@ -28,15 +30,26 @@ class Client:
     timeout : seconds for connect / read / write of one request.
     retries : extra attempts after a connection error (with a short backoff).
     chunk_rows : batches larger than this are split into several requests.
+    concurrency : requests of one split batch in flight at a time, each on its own
+        connection, so that packing, transport and the server's work of consecutive
+        requests overlap (1: one after another).
     """
 
     def __init__(self, url: str, token: str | None = None, timeout: float = 60.0, retries: int = common.RETRIES,
-                 chunk_rows: int = wire.DEFAULT_CHUNK):
-        self.retries, self.chunk_rows = int(retries), int(chunk_rows)
+                 chunk_rows: int = wire.DEFAULT_CHUNK, concurrency: int = 2):
+        if int(chunk_rows) < 1 or int(concurrency) < 1:
+            raise ValueError(f"chunk_rows ({chunk_rows}) and concurrency ({concurrency}) must be at least 1")
+        self.retries, self.chunk_rows, self.concurrency = int(retries), int(chunk_rows), int(concurrency)
         self._http = httpx.Client(base_url=url.rstrip("/"), headers=common.headers(token), timeout=timeout)
         self._queries = QueryTransport(url.rstrip("/"), common.headers(token), timeout)
+        self._pool: ThreadPoolExecutor | None = None
+        self._pool_lock = threading.Lock()
 
     def close(self) -> None:
+        with self._pool_lock:
+            pool, self._pool = self._pool, None
+        if pool is not None:
+            pool.shutdown(wait=True)
         self._queries.close()
         self._http.close()
 
@@ -77,13 +90,31 @@ class Client:
         return headers, content
 
     def _query(self, op: str, material: str, a, b, params=None):
-        rows = common.query_rows(op, a, b)
+        a, b, n = common.query_sides(op, a, b)
         path = common.query_path(material, op) + (f"?{urlencode(params)}" if params else "")
-        parts = []
-        for chunk in wire.chunks(rows, self.chunk_rows) if len(rows) else [rows]:
-            headers, content = self._post_rows(path, memoryview(chunk).cast("B"))  # no copy
-            parts.append(wire.unpack(op, content, headers, len(chunk)))
+
+        def one(span):
+            rows = wire.pack_span(a, b, *span)  # packed where it is sent: overlaps the others
+            headers, content = self._post_rows(path, memoryview(rows).cast("B"))  # no copy
+            return wire.unpack(op, content, headers, len(rows))
+
+        spans = wire.spans(n, self.chunk_rows)
+        if len(spans) == 1 or self.concurrency == 1:
+            parts = [one(s) for s in spans]
+        else:
+            futures = [self._executor().submit(one, s) for s in spans]
+            try:
+                parts = [f.result() for f in futures]
+            finally:
+                for f in futures:  # after an error, the requests not yet sent are not sent
+                    f.cancel()
         return wire.finish(op, wire.join(parts))
+
+    def _executor(self) -> ThreadPoolExecutor:
+        with self._pool_lock:
+            if self._pool is None:
+                self._pool = ThreadPoolExecutor(self.concurrency, thread_name_prefix="brdf-client")
+            return self._pool
 
     # -- queries (binary transport) ----------------------------------------------------
     def eval(self, material: str, wi, wo, cosine: bool = False):

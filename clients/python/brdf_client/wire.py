@@ -31,21 +31,39 @@ def _rows3(a, name: str) -> np.ndarray:
     return a
 
 
-def pack(a, b, names=("wi", "wo")) -> np.ndarray:
-    """Two (N, 3) arrays (a single row broadcasts) as contiguous (N, 6) float32 rows."""
+def sides(a, b, names=("wi", "wo")) -> tuple[np.ndarray, np.ndarray, int]:
+    """Both sides as (N, 3) or (1, 3) arrays (a single row broadcasts), and N."""
     a, b = _rows3(a, names[0]), _rows3(b, names[1])
     n = len(b) if len(a) == 1 else len(a)  # a one-row side broadcasts, to zero rows too
     if len(b) not in (1, n):
         raise ValueError(f"{names[0]} and {names[1]} must have the same number of rows, got {len(a)} and {len(b)}")
-    out = np.empty((n, 6), dtype="<f4")
-    out[:, :3] = a
-    out[:, 3:] = b
+    return a, b, n
+
+
+def pack(a, b, names=("wi", "wo")) -> np.ndarray:
+    """Two (N, 3) arrays (a single row broadcasts) as contiguous (N, 6) float32 rows."""
+    a, b, n = sides(a, b, names)
+    return pack_span(a, b, 0, n)
+
+
+def pack_span(a: np.ndarray, b: np.ndarray, start: int, stop: int) -> np.ndarray:
+    """Rows ``start:stop`` of two checked sides (see :func:`sides`) as (n, 6) float32.
+
+    Each side is cast to contiguous float32 triples first, then the triples are
+    interleaved as opaque 12-byte items: numpy copies them in one loop over the rows,
+    where assigning ``out[:, :3]`` runs its inner loop once per row of 3 (2x slower).
+    """
+    out = np.empty((stop - start, 6), dtype="<f4")
+    triples = out.view("V12")  # (n, 2): the row's first and second triple
+    for k, side in enumerate((a, b)):
+        part = side if len(side) == 1 else side[start:stop]
+        triples[:, k] = np.ascontiguousarray(part, dtype="<f4").view("V12")[:, 0]
     return out
 
 
-def chunks(rows: np.ndarray, size: int):
-    for start in range(0, len(rows), size):
-        yield rows[start:start + size]
+def spans(n: int, size: int) -> list[tuple[int, int]]:
+    """(start, stop) of the requests a batch of ``n`` rows is split into (one when empty)."""
+    return [(s, min(s + size, n)) for s in range(0, n, size)] or [(0, 0)]
 
 
 #: columns of each answer for C channels

@@ -1,0 +1,60 @@
+"""brdf_client.wire: the client's side of the binary format, against rows built one by
+one from the format's definition (service.codec documents the same layout)."""
+
+from __future__ import annotations
+
+import struct
+
+import numpy as np
+import pytest
+
+from brdf_client import wire
+
+
+def reference_rows(a, b) -> bytes:
+    """Little-endian float32 rows ``a[q].xyz, b[q].xyz``, a one-row side repeated."""
+    a, b = np.atleast_2d(a), np.atleast_2d(b)
+    n = len(b) if len(a) == 1 else len(a)
+    out = bytearray()
+    for q in range(n):
+        for side in (a, b):
+            row = side[0] if len(side) == 1 else side[q]
+            out += struct.pack("<3f", *(float(np.float32(x)) for x in row))
+    return bytes(out)
+
+
+@pytest.mark.parametrize("make", [
+    lambda rng, n: (rng.normal(size=(n, 3)), rng.normal(size=(n, 3))),
+    lambda rng, n: (rng.normal(size=(n, 3)).astype(np.float32), rng.random((n, 3))),
+    lambda rng, n: (rng.integers(-5, 5, (n, 3)), rng.normal(size=(n, 3)).astype(">f8")),  # ints, big-endian
+    lambda rng, n: (rng.normal(size=(2 * n, 3))[::2], rng.normal(size=(n, 4))[:, 1:]),  # strided views
+    lambda rng, n: ([0.0, 0.0, 1.0], rng.normal(size=(n, 3))),  # a single wi broadcasts
+    lambda rng, n: (rng.normal(size=(n, 3)), np.array([[0.3, -0.2, 0.9]])),  # a single wo broadcasts
+])
+@pytest.mark.parametrize("n", [0, 1, 7, 1000])
+def test_pack_is_the_rows_of_the_format(make, n, rng):
+    a, b = make(rng, n)
+    got = wire.pack(a, b)
+    assert got.dtype == np.dtype("<f4") and got.flags.c_contiguous and got.shape == (n, 6)
+    assert got.tobytes() == reference_rows(np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64))
+
+
+def test_spans_tile_the_batch_and_pack_each_alike(rng):
+    a, b = rng.normal(size=(1001, 3)), rng.normal(size=(1001, 3))
+    spans = wire.spans(1001, 300)
+    assert spans == [(0, 300), (300, 600), (600, 900), (900, 1001)]
+    assert wire.spans(0, 300) == [(0, 0)]  # an empty batch is still one (empty) request
+    whole = wire.pack(a, b)
+    parts = [wire.pack_span(a, b, s, e) for s, e in spans]
+    np.testing.assert_array_equal(np.concatenate(parts), whole)
+    one = np.array([[0.0, 0.0, 1.0]])
+    np.testing.assert_array_equal(wire.pack_span(one, b, 600, 900), wire.pack(one, b[600:900]))
+
+
+def test_pack_refuses_shapes_that_are_not_rows_of_three():
+    with pytest.raises(ValueError, match=r"wi must have shape \(N, 3\)"):
+        wire.pack(np.zeros((4, 2)), np.zeros((4, 3)))
+    with pytest.raises(ValueError, match="same number of rows"):
+        wire.pack(np.zeros((2, 3)), np.zeros((3, 3)))
+    with pytest.raises(ValueError, match="u must have"):
+        wire.pack(np.zeros((2, 3)), np.zeros((2, 3, 1)), ("wo", "u"))
