@@ -50,7 +50,7 @@ def decode_pairs(body: bytes, max_rows: int | None = None) -> tuple[np.ndarray, 
     return a, b
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, nogil=True)
 def _split(raw):
     """The two halves of float32 (N, 6) rows as float64 (N, 3) arrays, in one pass."""
     n = raw.shape[0]

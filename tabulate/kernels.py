@@ -268,7 +268,7 @@ def eval_directions(wi, wo, values, packed, sqrt_map, nearest):
 
 # no fastmath: contracting hx = ix + ox into an FMA leaves rho ~ 1e-17 instead of 0 at
 # theta_h = 0 and turns phi_d by an arbitrary phi_h, unlike models.halfdiff
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, nogil=True)
 def _eval_linear(wi, wo, packed, sqrt_map, channels):
     n = wo.shape[0] if wi.shape[0] == 1 else wi.shape[0]  # a one-row side broadcasts
     out = np.zeros((n, channels))
@@ -285,7 +285,7 @@ def _eval_linear(wi, wo, packed, sqrt_map, channels):
     return out
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, nogil=True)
 def _eval_nearest(wi, wo, values, sqrt_map):
     n = wo.shape[0] if wi.shape[0] == 1 else wi.shape[0]  # a one-row side broadcasts
     out = np.zeros((n, values.shape[3]))
@@ -318,7 +318,7 @@ def _nearest_linear_map(theta_h, theta_d, phi_d, values, out, row):
         out[row, c] = v if v > 0.0 else 0.0
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, nogil=True)
 def interp_angles(theta_h, theta_d, phi_d, packed, sqrt_map, channels):
     """Linear-lookup values at given angles, (N, C); -1 where no valid neighbour."""
     n = theta_h.shape[0]

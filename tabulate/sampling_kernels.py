@@ -80,7 +80,7 @@ def _lookup(ix, iy, iz, ox, oy, oz, values, packed, sqrt_map, nearest, out, row)
 
 
 # -- the build ------------------------------------------------------------------------------
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, nogil=True)
 def vertex_values(nodes, n_v, n_phi, values, packed, sqrt_map, nearest, lum):
     """Target densities g(h) at every vertex of every slice, and Lambert's, (S, n_v+1, n_phi+1).
 
@@ -127,7 +127,7 @@ def vertex_values(nodes, n_v, n_phi, values, packed, sqrt_map, nearest, lum):
     return g, lam
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, nogil=True)
 def guide_tables(cdf, n_guide, out):
     """Index tables of the running integrals ``cdf`` (A, B, n + 1) into ``out`` (A, B,
     n_guide): entry g of row (a, b) is the cell holding g / n_guide of the row's total
@@ -322,7 +322,7 @@ def _cosine_direction(u1, u2):
 
 
 # -- the passes ---------------------------------------------------------------------------
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, nogil=True)
 def sample_directions(wo, u, SN, SG, VN, FC, T, M, GV, GP, CS, eps, values, packed, sqrt_map, nearest):
     """wi, pdf, weight for (raw) ``wo`` (No, 3) and ``u`` (Nu, 3); No = Nu or one is 1.
 
@@ -431,7 +431,7 @@ def sample_directions(wo, u, SN, SG, VN, FC, T, M, GV, GP, CS, eps, values, pack
     return wi, pdf, weight
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, nogil=True)
 def pdf_directions(wi, wo, SN, SG, VN, FC, eps, values, packed, sqrt_map, nearest):
     """The density of :func:`sample_directions` at each (raw) pair; (N,), 0 where invalid,
     below the horizon, or where the table has no measured value."""

@@ -23,7 +23,7 @@ _ONE_MINUS = float(np.nextafter(1.0, 0.0))
 #: rows from which the parallel kernels are used
 PARALLEL_ROWS = 2048
 
-_jit = dict(cache=True, error_model="numpy")
+_jit = dict(cache=True, nogil=True, error_model="numpy")
 
 
 @njit(inline="always", **_jit)

@@ -28,7 +28,7 @@ _ONE_MINUS = float(np.nextafter(1.0, 0.0))
 
 # error_model="numpy": float division follows IEEE (no ZeroDivisionError checks); every
 # division below is guarded where it matters.
-_jit = dict(cache=True, error_model="numpy")
+_jit = dict(cache=True, nogil=True, error_model="numpy")
 
 
 # -- argument handling (Python side) ---------------------------------------------------

@@ -30,7 +30,7 @@ def erfc(x):
     return math.erfc(x)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _erfinv_guess(y):
     # Winitzki's closed-form approximation (relative error ~2e-3); a start for Newton only.
     if y <= -1.0:
@@ -44,7 +44,7 @@ def _erfinv_guess(y):
     return r if y >= 0 else -r
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def beckmann_slope_quantile_scalar(u, a):
     """x with C(x) = u for the visible-slope marginal of the standard Beckmann surface.
 
@@ -132,7 +132,7 @@ def slope_table() -> "np.ndarray":
     return _SLOPE_TABLE
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def beckmann_slope_quantile_fast(u, p, table):
     """The visible-slope quantile of :func:`beckmann_slope_quantile_scalar`, fast.
 
@@ -200,7 +200,7 @@ def beckmann_slope_quantile_fast(u, p, table):
     return x
 
 
-@njit(parallel=True, cache=True, error_model="numpy")
+@njit(parallel=True, cache=True, nogil=True, error_model="numpy")
 def beckmann_slope_quantile_array(u, p, table):
     """Vectorised :func:`beckmann_slope_quantile_fast` over (N,) ``u`` and ``p``."""
     n = u.shape[0]
