@@ -98,14 +98,14 @@ class QueryFastPath:
     async def _answer(self, scope, receive, catalog, settings, material_id, op, cosine):
         entry = catalog.entry(material_id)  # 404 before reading the body
         kind = query.transport(_media_type(scope))
-        body = await _read_body(scope, receive, *query.body_limit(kind, settings))
-        brdf = catalog.loaded(material_id) if _small(kind, op, body) else None
+        chunks, size = await _read_body(scope, receive, *query.body_limit(kind, settings))
+        brdf = catalog.loaded(material_id) if _small(kind, op, chunks, size) else None
         if brdf is not None and op in self._warm.get(brdf, ()):
-            content, rows, headers = query.answer(op, brdf, kind, body, settings.max_batch, cosine)
+            content, rows, headers = query.answer(op, brdf, kind, _join(chunks), settings.max_batch, cosine)
         else:
             def work():
                 b = catalog.brdf(material_id)
-                out = query.answer(op, b, kind, body, settings.max_batch, cosine)
+                out = query.answer(op, b, kind, _join(chunks), settings.max_batch, cosine)
                 try:
                     self._warm.setdefault(b, set()).add(op)
                 except TypeError:  # not weakly referenceable: it always takes the pool
@@ -123,14 +123,20 @@ class _Disconnected(Exception):
     """The client went away before sending its whole body."""
 
 
-def _small(kind: str, op: str, body: bytes) -> bool:
-    """Whether a body holds at most about ``INLINE_ROWS`` rows (a JSON sample with
-    ``count`` may ask for any number of rows, so it never counts as small)."""
+def _small(kind: str, op: str, chunks: list[bytes], size: int) -> bool:
+    """Whether a body of ``size`` bytes holds at most about ``INLINE_ROWS`` rows (a JSON
+    sample with ``count`` may ask for any number of rows, so it never counts as small)."""
     if kind == "binary":
-        return query.binary_rows(body) <= INLINE_ROWS
-    if op == "sample" and b"count" in body:
+        return size <= INLINE_ROWS * codec.ROW_COLUMNS * 4
+    if size > INLINE_ROWS * _JSON_ROW_BYTES:
         return False
-    return len(body) <= INLINE_ROWS * _JSON_ROW_BYTES
+    return not (op == "sample" and b"count" in _join(chunks))
+
+
+def _join(chunks: list[bytes]) -> bytes:
+    """The body from its chunks. Joined where the work runs: for a large body that is a
+    worker thread, and the copy (which releases the GIL) stays off the event loop."""
+    return chunks[0] if len(chunks) == 1 else b"".join(chunks)
 
 
 def _cosine(query_string: bytes, op: str) -> bool | None:
@@ -156,8 +162,9 @@ def _media_type(scope) -> str:
     return ""
 
 
-async def _read_body(scope, receive, limit: int, what: str) -> bytes:
-    """The whole body, refusing (413) more than ``limit`` bytes before reading it all."""
+async def _read_body(scope, receive, limit: int, what: str) -> tuple[list[bytes], int]:
+    """The whole body as its chunks and their total size, refusing (413) more than
+    ``limit`` bytes before reading it all."""
     for name, value in scope["headers"]:
         if name == b"content-length":
             declared = value.decode("latin-1")
@@ -175,4 +182,4 @@ async def _read_body(scope, receive, limit: int, what: str) -> bytes:
                 raise BodyTooLarge(f"request body exceeds {what}")
             chunks.append(chunk)
         if not message.get("more_body", False):
-            return chunks[0] if len(chunks) == 1 else b"".join(chunks)
+            return chunks or [b""], size

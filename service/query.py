@@ -41,12 +41,6 @@ def body_limit(kind: str, settings) -> tuple[int, str]:
     return limit, f"the limit of {limit} bytes"
 
 
-def binary_rows(body: bytes) -> int:
-    """Rows of a binary body (0 when it is malformed; the work itself says why)."""
-    n, rest = divmod(len(body), codec.ROW_COLUMNS * 4)
-    return 0 if rest else n
-
-
 def _triples(rows) -> np.ndarray:
     return np.asarray(rows, dtype=np.float64).reshape(-1, 3)
 
