@@ -22,6 +22,7 @@ def _serve(args) -> int:
 
     from .app import create_app
     from .catalog import CatalogFileError
+    from .protocol import IMPORT_PATH
     from .settings import Settings
 
     overrides = {k: v for k, v in (("host", args.host), ("port", args.port), ("catalog", args.catalog),
@@ -43,7 +44,7 @@ def _serve(args) -> int:
     os.environ.update(settings.env())
     try:
         uvicorn.run("service.app:create_app", factory=True, host=settings.host, port=settings.port,
-                    workers=settings.workers, log_level=settings.log_level, access_log=False)
+                    workers=settings.workers, log_level=settings.log_level, access_log=False, http=IMPORT_PATH)
     finally:
         if scratch is not None:
             shutil.rmtree(scratch, ignore_errors=True)

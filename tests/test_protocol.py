@@ -1,0 +1,131 @@
+"""service.protocol under a real server: request bodies arrive whole however they are cut
+(one large body, many tiny chunks of a chunked upload, a body trickled in pieces)."""
+
+from __future__ import annotations
+
+import http.client
+import json
+import socket
+import time
+
+import numpy as np
+import pytest
+
+from service.protocol import BodyChunkProtocol, IMPORT_PATH
+from service.testing import running_server
+
+pytestmark = pytest.mark.timeout(180)
+ALBEDO = 0.6
+
+
+@pytest.fixture(scope="module")
+def port(tmp_path_factory):
+    catalog = tmp_path_factory.mktemp("protocol") / "catalog.json"
+    catalog.write_text(json.dumps([{"id": "white", "spec": {"model": "lambert", "albedo": ALBEDO}}]))
+    with running_server(["--no-builtin", "--catalog", str(catalog)], timeout=90) as server:
+        yield int(server.url.rsplit(":", 1)[1])
+
+
+def rows(rng, n):
+    """(n, 6) float32 rows whose wi points below the horizon for every third pair, so
+    the answer depends on each row landing where it was sent."""
+    w = rng.normal(size=(n, 6))
+    w[:, 5] = np.abs(w[:, 5]) + 0.1
+    w[:, 2] = np.abs(w[:, 2]) + 0.1
+    w[::3, 2] *= -1
+    return w.astype("<f4")
+
+
+def expected_pdf(r):
+    wi = r[:, :3].astype(np.float64)
+    return np.where(wi[:, 2] > 0, wi[:, 2] / np.linalg.norm(wi, axis=1), 0.0) / np.pi
+
+
+def answer(conn):
+    resp = conn.getresponse()
+    data = resp.read()
+    assert resp.status == 200, data
+    return np.frombuffer(data, "<f4")
+
+
+def test_a_large_body_arrives_whole(port, rng):
+    r = rows(rng, 200_000)  # 4.8 MB: many reads of the socket
+    conn = http.client.HTTPConnection("127.0.0.1", port, timeout=60)
+    conn.request("POST", "/v1/materials/white/pdf", body=r.tobytes(),
+                 headers={"Content-Type": "application/octet-stream"})
+    np.testing.assert_allclose(answer(conn), expected_pdf(r), rtol=2e-6, atol=1e-7)
+    conn.close()
+
+
+def test_many_tiny_chunks_of_a_chunked_upload_arrive_whole(port, rng):
+    r = rows(rng, 3000)
+    raw = r.tobytes()
+    pieces = [raw[i:i + 7] for i in range(0, len(raw), 7)]  # 7-byte chunks: rows cut anywhere
+    conn = http.client.HTTPConnection("127.0.0.1", port, timeout=60)
+    conn.request("POST", "/v1/materials/white/pdf", body=iter(pieces), encode_chunked=True,
+                 headers={"Content-Type": "application/octet-stream", "Transfer-Encoding": "chunked"})
+    np.testing.assert_allclose(answer(conn), expected_pdf(r), rtol=2e-6, atol=1e-7)
+    conn.close()
+
+
+def test_a_body_trickled_in_pieces_then_the_next_request_on_the_connection(port, rng):
+    r1, r2 = rows(rng, 500), rows(rng, 40)
+    raw = r1.tobytes()
+    with socket.create_connection(("127.0.0.1", port), timeout=60) as s:
+        s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        head = (f"POST /v1/materials/white/pdf HTTP/1.1\r\nHost: x\r\nContent-Type: application/octet-stream\r\n"
+                f"Content-Length: {len(raw)}\r\n\r\n").encode()
+        s.sendall(head)
+        for i in range(0, len(raw), 1001):
+            s.sendall(raw[i:i + 1001])
+            time.sleep(0.002)
+        raw2 = r2.tobytes()
+        s.sendall(head.replace(str(len(raw)).encode(), str(len(raw2)).encode()) + raw2)  # kept alive
+        f = s.makefile("rb")
+        for r in (r1, r2):
+            status = f.readline()
+            assert b" 200 " in status, status
+            length = None
+            while (line := f.readline()) not in (b"\r\n", b""):
+                name, _, value = line.decode().partition(":")
+                if name.lower() == "content-length":
+                    length = int(value)
+            got = np.frombuffer(f.read(length), "<f4")
+            np.testing.assert_allclose(got, expected_pdf(r), rtol=2e-6, atol=1e-7)
+
+
+class _Stub:
+    def __init__(self, **kw):
+        self.__dict__.update(kw)
+
+
+def test_a_chunk_is_held_as_received_and_a_second_one_appended():
+    """uvicorn's ``on_body`` under this protocol: the first chunk is held as the same
+    object (what ``bytes()`` then hands to the application without a copy), a chunk
+    arriving before the application read the first is appended."""
+    events = []
+    proto = object.__new__(BodyChunkProtocol)
+    proto.parser = _Stub(should_upgrade=lambda: False)
+    proto.flow = _Stub(pause_reading=lambda: events.append("pause"))
+    proto.cycle = _Stub(body=bytearray(), response_complete=False,
+                        message_event=_Stub(set=lambda: events.append("set")))
+    first, second = b"a" * 70_000, b"b" * 10
+    proto.on_body(first)
+    assert proto.cycle.body is first and bytes(proto.cycle.body) is first
+    assert events == ["pause", "set"]  # over uvicorn's high-water mark: reading pauses
+    proto.on_body(second)
+    assert type(proto.cycle.body) is bytearray and proto.cycle.body == first + second
+    proto.cycle.body = bytearray()  # what receive() leaves
+    proto.on_body(second)
+    assert proto.cycle.body is second
+
+
+def test_uvicorn_loads_the_protocol_by_the_path_the_cli_gives():
+    import uvicorn
+
+    from service import cli
+
+    assert "IMPORT_PATH" in cli._serve.__code__.co_names
+    config = uvicorn.Config("service.app:create_app", factory=True, http=IMPORT_PATH)
+    config.load()
+    assert config.http_protocol_class is BodyChunkProtocol
