@@ -3,8 +3,8 @@
 Every server is a real ``brdf serve`` subprocess on 127.0.0.1 (started and stopped here).
 
 * binary eval of 65,536-pair batches through :class:`brdf_client.Client` against
-  ``brdf.eval`` in this process on the same batch (target: >= 0.5 of in-process and
-  >= 5 M queries/s);
+  ``brdf.eval`` in this process on the same batches, one request at a time and with the
+  client's requests in flight (target: >= 0.5 of in-process and >= 5 M queries/s);
 * single-pair latency, JSON and binary (target: JSON p50 <= 1 ms), and the JSON / binary
   cost ratio at several batch sizes;
 * requests per second with 2 workers and several client processes (target: >= 3000/s);
@@ -33,6 +33,8 @@ from . import Context, section
 from .report import table
 
 BATCH = 65536
+#: batches per throughput measurement
+BATCHES = 8
 OCTET = "application/octet-stream"
 #: materials measured for throughput: (id, spec)
 MATERIALS = [
@@ -83,6 +85,19 @@ def _median_time(fn, repeats: int) -> float:
         fn()
         times.append(time.perf_counter() - t0)
     return statistics.median(times)
+
+
+def _interleaved(ways: dict, repeats: int) -> dict:
+    """Median seconds of each callable, timed in turn within every round (after one
+    warm-up round)."""
+    times = {k: [] for k in ways}
+    for r in range(repeats + 1):
+        for k, fn in ways.items():
+            t0 = time.perf_counter()
+            fn()
+            if r:
+                times[k].append(time.perf_counter() - t0)
+    return {k: statistics.median(v) for k, v in times.items()}
 
 
 # -- load generation in client processes ----------------------------------------------------
@@ -157,22 +172,57 @@ def _run_clients(port: int, processes: int, mix: str, seconds: float, on_tick=No
 
 
 # -- the measurements ----------------------------------------------------------------------------
-def _throughput(url: str, ctx: Context, rng) -> tuple[str, list]:
+def _throughput(urls: dict[int, str], ctx: Context, rng) -> str:
+    """Binary eval of 65,536-pair batches through one :class:`brdf_client.Client` per server.
+
+    ``urls``: workers -> URL of a server started with that many workers. In-process
+    baseline: the faster of ``brdf.eval`` on one batch at a time and on all the batches in
+    one call, on the same (float32-exact) directions, with the server's allocator settings
+    (:func:`service.tuning.keep_freed_memory`). Over loopback: one request at a time (a
+    call per batch), and one call over all the batches, which the client splits into
+    65,536-pair requests with ``Client.concurrency`` of them in flight.
+    """
     import models
     from brdf_client import Client
+    from service import tuning
 
-    wi, wo = _hemisphere(rng, BATCH), _hemisphere(rng, BATCH)
+    tuning.keep_freed_memory()  # as the server: no page faults on every new array
+    n = BATCH * BATCHES
+    wi, wo = _hemisphere(rng, n), _hemisphere(rng, n)
     wi32, wo32 = wi.astype(np.float32).astype(np.float64), wo.astype(np.float32).astype(np.float64)
-    rows, notes = [], []
-    with Client(url, chunk_rows=BATCH) as c:
+    batches = [slice(k * BATCH, (k + 1) * BATCH) for k in range(BATCHES)]
+    one, most = min(urls), max(urls)
+    clients = {w: Client(u, chunk_rows=BATCH) for w, u in urls.items()}
+    in_flight = clients[most].concurrency
+    rows = []
+    try:
         for mid, spec in MATERIALS:
             brdf = models.from_spec(spec)
-            local = _median_time(lambda: brdf.eval(wi32, wo32), ctx.repeats)
-            remote = _median_time(lambda: c.eval(mid, wi, wo), ctx.repeats)
-            ratio = local / remote
-            rows.append([mid, BATCH / local / 1e6, BATCH / remote / 1e6, ratio,
-                         "met" if ratio >= 0.5 and BATCH / remote >= 5e6 else "missed"])
-    return table(["material", "in-process M/s", "loopback binary M/s", "ratio", "target (>=0.5, >=5 M/s)"], rows), notes
+            ways = {"per batch": lambda: [brdf.eval(wi32[s], wo32[s]) for s in batches],
+                    "one call": lambda: brdf.eval(wi32, wo32),
+                    "serial": lambda: [clients[one].eval(mid, wi[s], wo[s]) for s in batches]}
+            ways.update({w: (lambda c=c: c.eval(mid, wi, wo)) for w, c in clients.items()})
+            t = _interleaved(ways, max(ctx.repeats, 5))  # in turn, round after round
+            local = min(t["per batch"], t["one call"])
+            row = [mid, n / local / 1e6, n / t["serial"] / 1e6, local / t["serial"]]
+            for w in sorted(urls):
+                row += [n / t[w] / 1e6, local / t[w]]
+            rows.append(row + ["met" if local / t[most] >= 0.5 and n / t[most] >= 5e6 else "missed"])
+    finally:
+        for c in clients.values():
+            c.close()
+    head = ["material", "in-process M/s", f"{one} worker, one at a time M/s", "ratio"]
+    for w in sorted(urls):
+        head += [f"{w} worker{'s' if w > 1 else ''}, {in_flight} in flight M/s", "ratio"]
+    return table(head + [f"target ({most} workers, {in_flight} in flight: >=0.5, >=5 M/s)"], rows) + (
+        f"\n\n{BATCHES} batches of {BATCH:,} pairs per measurement, all ways measured in turn round after "
+        f"round. In-process: the faster of one `brdf.eval` per batch and one over all {n:,} pairs, with the "
+        f"server's allocator settings (`service.tuning.keep_freed_memory`; without them Lambert's in-process "
+        f"rate is up to 1.5x lower). One at a time: a `Client.eval` call per batch, each waiting for its "
+        f"answer. In flight: one `Client.eval` over all the pairs, which the client sends as {BATCHES} "
+        f"requests of {BATCH:,} pairs, {in_flight} at a time on their own connections (its default "
+        f"`concurrency`), so that packing, transport and the server's work overlap; with {most} workers "
+        f"(one per core here) the requests are answered by separate processes.")
 
 
 def _latency(url: str, ctx: Context, rng) -> str:
@@ -322,10 +372,12 @@ def run(ctx: Context) -> str:
         catalog = _write_catalog(folder, MATERIALS)
         scene = folder / "warm.json"
         scene.write_text(json.dumps({"materials": SCENE_IDS, "needs": ["eval", "sample"]}))
-        with running_server(["--no-builtin", "--catalog", str(catalog), "--scene", str(scene)],
-                            timeout=300, ready_path="/readyz") as server:
-            text, _ = _throughput(server.url, ctx, rng)
-            parts += ["### Binary eval, 65,536-pair batches, one client", text]
+        serve = ["--no-builtin", "--catalog", str(catalog), "--scene", str(scene)]
+        with running_server(serve, timeout=300, ready_path="/readyz") as server, \
+                running_server(serve + ["--workers", "2"], timeout=300, ready_path="/readyz") as server2:
+            parts += ["### Binary eval, 65,536-pair batches, one client",
+                      _throughput({1: server.url, 2: server2.url}, ctx, rng)]
+        with running_server(serve, timeout=300, ready_path="/readyz") as server:
             parts += ["### Latency and JSON against binary", _latency(server.url, ctx, rng)]
         parts += ["### Requests per second", _requests_per_second(catalog, ctx)]
         parts += ["### Load test", _load_test(catalog, ctx)]
