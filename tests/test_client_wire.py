@@ -58,3 +58,27 @@ def test_pack_refuses_shapes_that_are_not_rows_of_three():
         wire.pack(np.zeros((2, 3)), np.zeros((3, 3)))
     with pytest.raises(ValueError, match="u must have"):
         wire.pack(np.zeros((2, 3)), np.zeros((2, 3, 1)), ("wo", "u"))
+
+
+def test_packing_into_reused_scratch_arrays_gives_the_same_rows(rng):
+    a, b = rng.normal(size=(900, 3)), rng.integers(-3, 3, (900, 3))
+    scratch = wire.Scratch()
+    for start, stop in [(0, 500), (500, 900), (100, 150)]:  # shrinking spans reuse the arrays
+        np.testing.assert_array_equal(wire.pack_span(a, b, start, stop, scratch), wire.pack(a[start:stop], b[start:stop]))
+    one = np.array([[0.1, 0.2, 0.3]])
+    np.testing.assert_array_equal(wire.pack_span(one, b, 10, 20, scratch), wire.pack(one, b[10:20]))
+
+
+def test_an_answer_is_read_into_its_rows_after_its_headers_are_checked():
+    answer = wire.Answer("sample", 5)  # sample rows: wi.xyz, pdf, C weights
+    headers = {"x-count": "3", "x-channels": "2"}
+    view = answer.slot((0, 3), headers, 3 * 6 * 4)
+    view[:] = np.arange(18, dtype="<f4").tobytes()
+    answer.slot((3, 5), {"x-count": "2", "x-channels": "2"}, 2 * 6 * 4)[:] = np.full(12, -1, "<f4").tobytes()
+    np.testing.assert_array_equal(answer.rows, np.concatenate([np.arange(18).reshape(3, 6), -np.ones((2, 6))]))
+    with pytest.raises(ValueError, match="3 rows were sent"):
+        answer.slot((0, 3), {"x-count": "4", "x-channels": "2"}, 4 * 6 * 4)
+    with pytest.raises(ValueError, match="answer holds 17 floats"):
+        answer.slot((0, 3), headers, 17 * 4)
+    with pytest.raises(ValueError, match="disagree on their columns"):
+        answer.slot((0, 3), {"x-count": "3", "x-channels": "3"}, 3 * 7 * 4)

@@ -63,23 +63,43 @@ class QueryTransport:
         with self._lock:
             self._open.discard(conn)
 
-    def post(self, path: str, body: bytes, headers: dict[str, str]):
+    def post(self, path: str, body: bytes, headers: dict[str, str], into=None):
         """(status, lower-case headers, content) of one POST; raises ``RETRYABLE`` errors
-        (or ``TimeoutError``) with the connection dropped."""
+        (or ``TimeoutError``) with the connection dropped.
+
+        ``into(headers, length)``, when given, returns the writable buffer a successful
+        answer's body is read into (content is then None); it may raise to refuse the
+        answer.
+        """
         conn = self._connection()
         try:
             conn.request("POST", self._prefix + path, body=body, headers={**self._headers, **headers})
             r = conn.getresponse()
-            content = r.read()
+            answer_headers = {k.lower(): v for k, v in r.getheaders()}
+            if into is not None and r.status == 200 and r.length is not None:
+                _read_into(r, into(answer_headers, r.length))
+                content = None
+            else:
+                content = r.read()
         except BaseException:
             self._drop(conn)
             raise
         if r.will_close:
             self._drop(conn)
-        return r.status, {k.lower(): v for k, v in r.getheaders()}, content
+        return r.status, answer_headers, content
 
     def close(self) -> None:
         with self._lock:
             conns, self._open = list(self._open), set()
         for conn in conns:
             conn.close()
+
+
+def _read_into(response, view: memoryview) -> None:
+    """Fill ``view`` from the response body (which holds exactly its length)."""
+    got = 0
+    while got < len(view):
+        k = response.readinto(view[got:])
+        if not k:
+            raise http.client.IncompleteRead(bytes(view[:got]), len(view) - got)
+        got += k

@@ -71,12 +71,12 @@ class Client:
                 time.sleep(common.BACKOFF_S * 2**attempt)
                 attempt += 1
 
-    def _post_rows(self, path: str, body):
+    def _post_rows(self, path: str, body, into=None):
         """One binary query on the lean transport, retried after connection errors."""
         attempt = 0
         while True:
             try:
-                status, headers, content = self._queries.post(path, body, {"Content-Type": wire.MEDIA_TYPE})
+                status, headers, content = self._queries.post(path, body, {"Content-Type": wire.MEDIA_TYPE}, into)
                 break
             except TimeoutError as e:
                 raise TransportError(f"POST {path}: {e!r}") from e
@@ -92,23 +92,31 @@ class Client:
     def _query(self, op: str, material: str, a, b, params=None):
         a, b, n = common.query_sides(op, a, b)
         path = common.query_path(material, op) + (f"?{urlencode(params)}" if params else "")
+        answer = wire.Answer(op, n)
+        scratch = threading.local()  # this call's packing arrays, one set per sending thread
 
         def one(span):
-            rows = wire.pack_span(a, b, *span)  # packed where it is sent: overlaps the others
-            headers, content = self._post_rows(path, memoryview(rows).cast("B"))  # no copy
-            return wire.unpack(op, content, headers, len(rows))
+            if not hasattr(scratch, "arrays"):
+                scratch.arrays = wire.Scratch()
+            rows = wire.pack_span(a, b, *span, scratch.arrays)  # packed where it is sent
+            headers, content = self._post_rows(path, memoryview(rows).cast("B"),  # no copy
+                                               lambda h, length: answer.slot(span, h, length))
+            if content is not None:  # a 200 without a length: read whole, then placed
+                answer.slot(span, headers, len(content))[:] = content
 
         spans = wire.spans(n, self.chunk_rows)
         if len(spans) == 1 or self.concurrency == 1:
-            parts = [one(s) for s in spans]
+            for s in spans:
+                one(s)
         else:
             futures = [self._executor().submit(one, s) for s in spans]
             try:
-                parts = [f.result() for f in futures]
+                for f in futures:
+                    f.result()
             finally:
                 for f in futures:  # after an error, the requests not yet sent are not sent
                     f.cancel()
-        return wire.finish(op, wire.join(parts))
+        return wire.finish(op, answer.rows)
 
     def _executor(self) -> ThreadPoolExecutor:
         with self._pool_lock:

@@ -3,6 +3,7 @@ sync and async clients. The service documents the same layout in ``service.codec
 
 from __future__ import annotations
 
+import threading
 from typing import NamedTuple
 
 import numpy as np
@@ -46,19 +47,43 @@ def pack(a, b, names=("wi", "wo")) -> np.ndarray:
     return pack_span(a, b, 0, n)
 
 
-def pack_span(a: np.ndarray, b: np.ndarray, start: int, stop: int) -> np.ndarray:
+def pack_span(a: np.ndarray, b: np.ndarray, start: int, stop: int, scratch: "Scratch | None" = None) -> np.ndarray:
     """Rows ``start:stop`` of two checked sides (see :func:`sides`) as (n, 6) float32.
 
     Each side is cast to contiguous float32 triples first, then the triples are
     interleaved as opaque 12-byte items: numpy copies them in one loop over the rows,
     where assigning ``out[:, :3]`` runs its inner loop once per row of 3 (2x slower).
+    With ``scratch``, the rows and the cast triples are written into its arrays (the
+    rows returned are valid until its next use), so packing allocates nothing.
     """
-    out = np.empty((stop - start, 6), dtype="<f4")
+    n = stop - start
+    out, tmp = scratch.arrays(n) if scratch is not None else (np.empty((n, 6), dtype="<f4"), None)
     triples = out.view("V12")  # (n, 2): the row's first and second triple
     for k, side in enumerate((a, b)):
         part = side if len(side) == 1 else side[start:stop]
-        triples[:, k] = np.ascontiguousarray(part, dtype="<f4").view("V12")[:, 0]
+        if tmp is not None and len(part) == n:
+            np.copyto(tmp, part, casting="unsafe")  # the cast astype makes, into reused memory
+            cast = tmp
+        else:
+            cast = np.ascontiguousarray(part, dtype="<f4")
+        triples[:, k] = cast.view("V12")[:, 0]
     return out
+
+
+class Scratch:
+    """Packing arrays reused across the requests one thread sends: fresh arrays of a
+    batch's size cost a page fault per 4 KiB on first touch, which was a third of the
+    client's packing time."""
+
+    def __init__(self):
+        self._rows = np.empty((0, 6), dtype="<f4")
+        self._cast = np.empty((0, 3), dtype="<f4")
+
+    def arrays(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        if len(self._rows) < n:
+            self._rows = np.empty((n, 6), dtype="<f4")
+            self._cast = np.empty((n, 3), dtype="<f4")
+        return self._rows[:n], self._cast[:n]
 
 
 def spans(n: int, size: int) -> list[tuple[int, int]]:
@@ -72,13 +97,40 @@ COLUMNS = {"eval": lambda c: c, "pdf": lambda c: 1, "sample": lambda c: 4 + c}
 
 def unpack(op: str, content: bytes, headers, expect_rows: int) -> np.ndarray:
     """A binary answer as an (N, columns) float32 array, checked against its headers."""
+    columns = _columns(op, headers, expect_rows, len(content))
+    return np.frombuffer(content, dtype="<f4").reshape(expect_rows, columns)
+
+
+def _columns(op: str, headers, expect_rows: int, nbytes: int) -> int:
+    """Columns of an answer of ``nbytes`` bytes, checked against its headers and the rows sent."""
     count, channels = int(headers["x-count"]), int(headers["x-channels"])
     columns = COLUMNS[op](channels)
-    out = np.frombuffer(content, dtype="<f4")
-    if count != expect_rows or out.size != count * columns:
-        raise ValueError(f"answer holds {out.size} floats for {count} rows of {columns}; "
+    if count != expect_rows or nbytes != count * columns * 4:
+        raise ValueError(f"answer holds {nbytes // 4} floats for {count} rows of {columns}; "
                          f"{expect_rows} rows were sent")
-    return out.reshape(count, columns)
+    return columns
+
+
+class Answer:
+    """The (n, columns) float32 answer of a split batch, which each request's body is read
+    into directly (no per-request bytes, no joining); allocated when the first request's
+    headers give the columns."""
+
+    def __init__(self, op: str, n: int):
+        self.op, self.n = op, n
+        self.rows: np.ndarray | None = None
+        self._lock = threading.Lock()
+
+    def slot(self, span: tuple[int, int], headers, nbytes: int) -> memoryview:
+        """The bytes of rows ``span`` of the answer, after checking the request's headers."""
+        start, stop = span
+        columns = _columns(self.op, headers, stop - start, nbytes)
+        with self._lock:
+            if self.rows is None:
+                self.rows = np.empty((self.n, columns), dtype="<f4")
+        if self.rows.shape[1] != columns:
+            raise ValueError(f"answers of one batch disagree on their columns ({self.rows.shape[1]} and {columns})")
+        return memoryview(self.rows[start:stop]).cast("B")
 
 
 def join(parts: list[np.ndarray]) -> np.ndarray:
