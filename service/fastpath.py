@@ -44,6 +44,8 @@ _BOOL = {"true": True, "1": True, "yes": True, "on": True, "t": True, "y": True,
 #: bytes of a JSON row of short numbers ([0.1,0.2,0.3], twice for eval)
 _JSON_ROW_BYTES = 32
 _JSON_HEADERS = [(b"content-type", b"application/json")]
+#: body bytes of about ``INLINE_ROWS`` rows, per transport
+_INLINE_BYTES = {"binary": INLINE_ROWS * codec.ROW_COLUMNS * 4, "json": INLINE_ROWS * _JSON_ROW_BYTES}
 
 
 class QueryFastPath:
@@ -96,16 +98,20 @@ class QueryFastPath:
         await send({"type": "http.response.body", "body": content})
 
     async def _answer(self, scope, receive, catalog, settings, material_id, op, cosine):
-        entry = catalog.entry(material_id)  # 404 before reading the body
+        catalog.entry(material_id)  # 404 before reading the body
         kind = query.transport(_media_type(scope))
         chunks, size = await _read_body(scope, receive, *query.body_limit(kind, settings))
-        brdf = catalog.loaded(material_id) if _small(kind, op, chunks, size) else None
+        # a small body is joined here (cheap); a large one in the worker thread, where the
+        # copy (which releases the GIL) stays off the event loop
+        body = _join(chunks) if size <= _INLINE_BYTES[kind] else None
+        brdf = catalog.loaded(material_id) if body is not None and _small(op, body) else None
         if brdf is not None and op in self._warm.get(brdf, ()):
-            content, rows, headers = query.answer(op, brdf, kind, _join(chunks), settings.max_batch, cosine)
+            content, rows, headers = query.answer(op, brdf, kind, body, settings.max_batch, cosine)
         else:
             def work():
                 b = catalog.brdf(material_id)
-                out = query.answer(op, b, kind, _join(chunks), settings.max_batch, cosine)
+                out = query.answer(op, b, kind, body if body is not None else _join(chunks),
+                                   settings.max_batch, cosine)
                 try:
                     self._warm.setdefault(b, set()).add(op)
                 except TypeError:  # not weakly referenceable: it always takes the pool
@@ -123,19 +129,13 @@ class _Disconnected(Exception):
     """The client went away before sending its whole body."""
 
 
-def _small(kind: str, op: str, chunks: list[bytes], size: int) -> bool:
-    """Whether a body of ``size`` bytes holds at most about ``INLINE_ROWS`` rows (a JSON
-    sample with ``count`` may ask for any number of rows, so it never counts as small)."""
-    if kind == "binary":
-        return size <= INLINE_ROWS * codec.ROW_COLUMNS * 4
-    if size > INLINE_ROWS * _JSON_ROW_BYTES:
-        return False
-    return not (op == "sample" and b"count" in _join(chunks))
+def _small(op: str, body: bytes) -> bool:
+    """Whether a body of at most ``_INLINE_BYTES`` may run inline: a JSON sample with
+    ``count`` may ask for any number of rows, so it never does."""
+    return not (op == "sample" and b"count" in body)
 
 
 def _join(chunks: list[bytes]) -> bytes:
-    """The body from its chunks. Joined where the work runs: for a large body that is a
-    worker thread, and the copy (which releases the GIL) stays off the event loop."""
     return chunks[0] if len(chunks) == 1 else b"".join(chunks)
 
 

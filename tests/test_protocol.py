@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import http.client
 import json
+import os
 import socket
 import time
 
@@ -120,12 +121,21 @@ def test_a_chunk_is_held_as_received_and_a_second_one_appended():
     assert proto.cycle.body is second
 
 
-def test_uvicorn_loads_the_protocol_by_the_path_the_cli_gives():
+def test_uvicorn_loads_the_protocol_by_the_path_the_cli_gives(monkeypatch, tmp_path):
     import uvicorn
 
     from service import cli
 
-    assert "IMPORT_PATH" in cli._serve.__code__.co_names
-    config = uvicorn.Config("service.app:create_app", factory=True, http=IMPORT_PATH)
+    given = {}
+    monkeypatch.setattr(uvicorn, "run", lambda *a, **kw: given.update(kw))
+    monkeypatch.setenv("BRDF_DATA_DIR", str(tmp_path))
+    saved = dict(os.environ)
+    try:
+        assert cli.main(["serve", "--no-builtin"]) == 0
+    finally:  # serve passes its settings to workers through the environment
+        os.environ.clear()
+        os.environ.update(saved)
+    assert given["http"] == IMPORT_PATH
+    config = uvicorn.Config("service.app:create_app", factory=True, http=given["http"])
     config.load()
     assert config.http_protocol_class is BodyChunkProtocol
