@@ -8,6 +8,7 @@ errors mapped to 4xx answers in one place (``service.errors``).
 from __future__ import annotations
 
 import logging
+import os
 import shutil
 import threading
 from contextlib import asynccontextmanager
@@ -26,6 +27,8 @@ from .schemas import SceneRequest
 from .settings import Settings
 
 log = logging.getLogger("service")
+#: what each process logs (with its pid) once it answers queries (``/readyz`` 200)
+READY_LOG = "ready: process"
 
 DESCRIPTION = """Evaluate, sample and tabulate BRDFs in batches.
 
@@ -71,7 +74,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         anyio.to_thread.current_default_thread_limiter().total_tokens = settings.threads
         tuning.keep_freed_memory()  # per-request arrays reuse their pages (service.tuning)
         if scene is None:
-            app.state.ready.set()
+            _ready(app)
         else:
             threading.Thread(target=_prepare_startup_scene, args=(app, scene), daemon=True,
                              name="brdf-scene").start()
@@ -108,12 +111,18 @@ class _ServiceApp(FastAPI):
         return QueryFastPath(stack, self) if self.fast_path else stack
 
 
+def _ready(app: FastAPI) -> None:
+    """Mark this process ready (``/readyz``) and say so in the log (one line per worker)."""
+    app.state.ready.set()
+    log.info("%s %d", READY_LOG, os.getpid())
+
+
 def _prepare_startup_scene(app: FastAPI, scene: SceneRequest) -> None:
     try:
         report = app.state.catalog.prepare_scene(scene.materials, scene.needs, scene_wavelengths(scene))
         app.state.scene_report = report
         log.info("scene prepared: %d materials in %.2f s", len(report["materials"]), report["seconds"])
-        app.state.ready.set()
+        _ready(app)
     except Exception as e:  # reported by /readyz
         log.exception("start-up scene failed")
         app.state.startup_error = str(e)

@@ -20,6 +20,7 @@ def _serve(args) -> int:
     import uvicorn
     from pydantic import ValidationError
 
+    from .accept import LOOP_PATH
     from .app import create_app
     from .catalog import CatalogFileError
     from .protocol import IMPORT_PATH
@@ -44,11 +45,24 @@ def _serve(args) -> int:
     os.environ.update(settings.env())
     try:
         uvicorn.run("service.app:create_app", factory=True, host=settings.host, port=settings.port,
-                    workers=settings.workers, log_level=settings.log_level, access_log=False, http=IMPORT_PATH)
+                    workers=settings.workers, log_level=settings.log_level, access_log=False, http=IMPORT_PATH,
+                    loop=LOOP_PATH if settings.workers > 1 else "auto", log_config=log_config(settings.log_level))
     finally:
         if scratch is not None:
             shutil.rmtree(scratch, ignore_errors=True)
     return 0
+
+
+def log_config(level: str = "info") -> dict:
+    """uvicorn's logging configuration with the service's own logger (``service``) beside
+    uvicorn's: the same handler, at the server's log level."""
+    import copy
+
+    from uvicorn.config import LOGGING_CONFIG
+
+    config = copy.deepcopy(LOGGING_CONFIG)
+    config["loggers"]["service"] = {"handlers": ["default"], "level": level.upper(), "propagate": False}
+    return config
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -9,6 +9,10 @@ arrives while no earlier one waits is kept as the ``bytes`` object it is -- uvic
 ``+=`` then binds it, and its ``bytes()`` returns it -- and a second chunk before the
 application reads the first falls back to uvicorn's own appending, so many small chunks
 still cost linear time.
+
+``idle`` tells :class:`service.accept.Acceptor` whether the connection waits between
+requests (True after an answer, until the next request begins) or is busy (a request in
+progress, or a new connection that has not been answered yet).
 """
 
 from __future__ import annotations
@@ -20,6 +24,16 @@ IMPORT_PATH = "service.protocol:BodyChunkProtocol"
 
 
 class BodyChunkProtocol(HttpToolsProtocol):
+    idle = False
+
+    def on_message_begin(self) -> None:
+        self.idle = False
+        super().on_message_begin()
+
+    def on_response_complete(self) -> None:
+        self.idle = True
+        super().on_response_complete()
+
     def on_body(self, body: bytes) -> None:
         cycle = self.cycle
         if not cycle.body:

@@ -59,7 +59,10 @@ def running_server(args=(), env=None, timeout: float = 60.0, ready_path: str = "
     """Run ``brdf serve --host 127.0.0.1 --port P *args``; yield a :class:`Running`; stop it.
 
     ``command`` replaces the default ``python -m service.cli serve`` (e.g. the installed
-    ``brdf`` script). The process is always terminated (killed after 10 s).
+    ``brdf`` script). With several workers (``--workers N`` or ``BRDF_WORKERS``) it also
+    waits until every worker has logged that it is ready, so that connections opened
+    next can be spread over all of them. The process is always terminated (killed after
+    10 s).
     """
     port = port or free_port()
     base = list(command) if command else [sys.executable, "-m", "service.cli", "serve"]
@@ -71,6 +74,7 @@ def running_server(args=(), env=None, timeout: float = 60.0, ready_path: str = "
         url = f"http://127.0.0.1:{port}"
         try:
             wait_healthy(url, timeout, proc, ready_path)
+            _wait_workers(log, _workers(args, full_env), timeout, proc)
         except RuntimeError as e:
             _stop(proc)
             log.seek(0)
@@ -79,6 +83,34 @@ def running_server(args=(), env=None, timeout: float = 60.0, ready_path: str = "
     finally:
         _stop(proc)
         log.close()
+
+
+def _workers(args, env) -> int:
+    args = list(args)
+    for i, a in enumerate(args):
+        if a == "--workers" and i + 1 < len(args):
+            return int(args[i + 1])
+        if a.startswith("--workers="):
+            return int(a.split("=", 1)[1])
+    return int(env.get("BRDF_WORKERS", 1))
+
+
+def _wait_workers(log, workers: int, timeout: float, proc: subprocess.Popen) -> None:
+    """Wait until ``workers`` processes have logged :data:`service.app.READY_LOG`."""
+    from .app import READY_LOG
+
+    if workers <= 1:
+        return
+    marker = READY_LOG.encode()
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        # pread: the server shares this file's offset, which must not move
+        if os.pread(log.fileno(), 1 << 24, 0).count(marker) >= workers:
+            return
+        if proc.poll() is not None:
+            raise RuntimeError(f"server exited with status {proc.returncode} before {workers} workers were ready")
+        time.sleep(0.05)
+    raise RuntimeError(f"{workers} workers were not ready within {timeout} s")
 
 
 def _stop(proc: subprocess.Popen) -> None:

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import http.client
 import json
 import os
@@ -139,3 +140,68 @@ def test_uvicorn_loads_the_protocol_by_the_path_the_cli_gives(monkeypatch, tmp_p
     config = uvicorn.Config("service.app:create_app", factory=True, http=given["http"])
     config.load()
     assert config.http_protocol_class is BodyChunkProtocol
+
+
+class _Transport(asyncio.Transport):
+    def __init__(self):
+        super().__init__()
+        self.written = bytearray()
+
+    def get_extra_info(self, name, default=None):
+        return {"peername": ("127.0.0.1", 5), "sockname": ("127.0.0.1", 8000)}.get(name, default)
+
+    def write(self, data):
+        self.written += data
+
+    def is_closing(self):
+        return False
+
+    def close(self):
+        pass
+
+    def pause_reading(self):
+        pass
+
+    def resume_reading(self):
+        pass
+
+    def set_write_buffer_limits(self, high=None, low=None):
+        pass
+
+
+def test_a_connection_is_busy_until_answered_and_idle_between_requests():
+    """``idle``, which service.accept counts by: False for a new connection and while a
+    request is in progress, True once it is answered."""
+    import uvicorn
+    from uvicorn.server import ServerState
+
+    gate = asyncio.Event()
+
+    async def app(scope, receive, send):
+        if scope["type"] != "http":
+            return
+        await gate.wait()
+        await send({"type": "http.response.start", "status": 200, "headers": [(b"content-length", b"2")]})
+        await send({"type": "http.response.body", "body": b"ok"})
+
+    async def main():
+        config = uvicorn.Config(app, http=IMPORT_PATH, lifespan="off", log_level="warning")
+        config.load()
+        proto = BodyChunkProtocol(config=config, server_state=ServerState(), app_state={})
+        transport = _Transport()
+        proto.connection_made(transport)
+        assert proto.idle is False  # new: busy until its first answer
+        for _ in range(2):
+            proto.data_received(b"GET / HTTP/1.1\r\nHost: x\r\n\r\n")
+            await asyncio.sleep(0.01)
+            assert proto.idle is False  # the request is in progress
+            gate.set()
+            for _ in range(100):
+                if proto.idle:
+                    break
+                await asyncio.sleep(0.005)
+            assert proto.idle is True and transport.written.endswith(b"ok")
+            gate.clear()
+        proto.connection_lost(None)
+
+    asyncio.run(main())
