@@ -11,12 +11,23 @@ import numpy as np
 
 def as_directions(w) -> np.ndarray:
     """Return ``w`` as a float64 array of shape (N, 3) (a (3,) input becomes (1, 3))."""
-    w = np.asarray(w, dtype=np.float64)
+    return _directions(w, keep_float32=False)
+
+
+def _directions(w, keep_float32: bool) -> np.ndarray:
+    """As :func:`as_directions`; with ``keep_float32`` a float32 array stays float32."""
+    w = np.asarray(w)
     if w.ndim == 1:
         w = w[None, :]
     if w.ndim != 2 or w.shape[1] != 3:
         raise ValueError(f"directions must have shape (N, 3) or (3,), got {w.shape}")
-    return w
+    if w.dtype == np.float32:
+        if keep_float32:
+            return w
+        from .kernels import directions
+
+        return directions.widen(w)
+    return np.asarray(w, dtype=np.float64)
 
 
 #: |w.w - 1| up to which a vector counts as unit already and is kept unchanged
@@ -56,14 +67,15 @@ def normalize(w: np.ndarray):
 def prepare_pair(wi, wo):
     """Broadcast, normalise and validate a (wi, wo) pair.
 
-    Returns unit ``wi``, ``wo`` (N, 3) and a mask of pairs that are valid *and* above
-    the horizon on both sides (one compiled pass, :mod:`models.kernels.directions`; the
-    same arithmetic as :func:`normalize`).
+    Returns unit float64 ``wi``, ``wo`` (N, 3) and a mask of pairs that are valid *and*
+    above the horizon on both sides (one compiled pass, :mod:`models.kernels.directions`;
+    the same arithmetic as :func:`normalize`). float32 input is read as it is, without a
+    float64 copy first, and gives the same result as that copy.
     """
     from .kernels import directions
 
-    wi = as_directions(wi)
-    wo = as_directions(wo)
+    wi = _directions(wi, keep_float32=True)
+    wo = _directions(wo, keep_float32=True)
     if wi.shape[0] != wo.shape[0] and 1 not in (wi.shape[0], wo.shape[0]):
         raise ValueError(
             f"wi and wo must have the same number of rows, got {wi.shape[0]} and {wo.shape[0]}"

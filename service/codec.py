@@ -63,6 +63,14 @@ def _split(raw):
     return a, b
 
 
+def pair_views(body: bytes, max_rows: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """A body of 6-column rows as two float32 ``(N, 3)`` views of it (columns 0-2 and
+    3-5), with no copy: the BRDF interface reads float32 directions as they are (base
+    models in their one preparation pass, the others through one compiled widening)."""
+    raw = _rows32(body, ROW_COLUMNS, max_rows)
+    return raw[:, :3], raw[:, 3:]
+
+
 def _rows32(body: bytes, columns: int, max_rows: int | None) -> np.ndarray:
     row_bytes = columns * _F32.itemsize
     if len(body) % row_bytes:

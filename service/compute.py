@@ -15,6 +15,8 @@ import numpy as np
 
 from models import frame
 
+from . import codec
+
 #: table export formats: name -> file suffix understood by ``HalfAngleTable.save``
 TABLE_FORMATS = {"exr": ".exr", "merl": ".binary"}
 #: largest table (cells) the table route will bake on request
@@ -59,6 +61,12 @@ def prepare(brdf, needs) -> float:
             brdf.pdf(w, w)
         if "sample" in needs:
             brdf.sample(w, np.full((1, 3), 0.5))
+    # the binary transport's float32 rows take compiled variants of their own: build them too
+    wi, wo = codec.pair_views(np.array([0, 0, 1, 0, 0, 1], dtype="<f4").tobytes())
+    if "eval" in needs:
+        brdf.eval(wi, wo)
+    if "pdf" in needs:
+        brdf.pdf(wi, wo)
     return time.perf_counter() - t0
 
 

@@ -56,7 +56,10 @@ def answer(op: str, brdf, kind: str, body: bytes, max_batch: int, cosine: bool =
     (400) or ``codec.BatchTooLarge`` (413) for bad input.
     """
     if kind == "binary":
-        a, b = codec.decode_pairs(body, max_batch)  # wi, wo (eval, pdf) or wo, u (sample)
+        if op == "sample":  # wo, u: float64 in one pass (the samplers take float64 uniforms)
+            a, b = codec.decode_pairs(body, max_batch)
+        else:  # wi, wo: float32 views, read in place by the models
+            a, b = codec.pair_views(body, max_batch)
         if op == "eval":
             f = compute.eval_pairs(brdf, a, b, cosine)
             return codec.encode_rows(f), len(f), codec.headers(len(f), f.shape[1])

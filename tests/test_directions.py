@@ -42,6 +42,24 @@ def test_prepare_pair_is_bitwise_the_numpy_form(n, rng):
     assert directions.prepare_pair(unit, unit)[0].tobytes() == unit.tobytes()
 
 
+@pytest.mark.parametrize("n", [1, 5, directions.PARALLEL_ROWS + 7])
+def test_float32_rows_are_read_as_their_float64_copy(n, rng):
+    """prepare_pair reads float32 (strided) directions in place, with the bits of their
+    float64 copy; as_directions widens them to contiguous float64 exactly."""
+    rows = np.concatenate([adversarial(rng, n), adversarial(rng, n)], axis=1)
+    with np.errstate(over="ignore"):
+        rows = rows.astype("<f4")  # beyond float32: +-inf, as a client would send
+    a, b = rows[:, :3], rows[:, 3:]
+    for x, y in ((a, b), (a[:1], b), (a, b[:1])):
+        got = frame.prepare_pair(x, y)
+        want = frame.prepare_pair(x.astype(np.float64), y.astype(np.float64))
+        for g, w in zip(got, want):
+            assert g.dtype == w.dtype and np.array_equal(g, w)
+    wide = frame.as_directions(a)
+    assert wide.dtype == np.float64 and wide.flags.c_contiguous
+    assert np.array_equal(wide, a.astype(np.float64), equal_nan=True)
+
+
 @pytest.mark.parametrize("n", [3, directions.PARALLEL_ROWS + 1])
 def test_prepare_sample_args_matches_the_definition(n, rng):
     wo = adversarial(rng, n)

@@ -237,6 +237,25 @@ def test_backends_agree(case):
 
 
 @pytest.mark.parametrize("case", CASE_PARAMS)
+def test_float32_rows_give_what_their_float64_copy_gives(case):
+    """eval and pdf read float32 directions in place (the two strided halves of binary
+    request rows, as the service passes them) with the result of the float64 copy, bit
+    for bit: one-row broadcasts and invalid rows included."""
+    brdf = build(case)
+    rng = np.random.default_rng(8)
+    wi, wo = _random_pairs(rng, 1500)
+    rows = np.concatenate([wi, wo], axis=1).astype("<f4")
+    rows[::17, 2] *= -1.0  # below the horizon
+    rows[::23, 4] = np.nan
+    rows[::29, :3] = 0.0
+    a, b = rows[:, :3], rows[:, 3:]  # strided float32 views
+    a64, b64 = a.astype(np.float64), b.astype(np.float64)
+    for x, y, x64, y64 in ((a, b, a64, b64), (a[:1], b, a64[:1], b64), (a, b[:1], a64, b64[:1])):
+        np.testing.assert_array_equal(brdf.eval(x, y), brdf.eval(x64, y64))
+        np.testing.assert_array_equal(brdf.pdf(x, y), brdf.pdf(x64, y64))
+
+
+@pytest.mark.parametrize("case", CASE_PARAMS)
 def test_empty_batches_broadcast_against_one_row(case):
     """A one-row side broadcasts to the other's row count, zero rows included."""
     b = build(case)

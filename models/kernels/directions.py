@@ -45,13 +45,15 @@ def _normalize(x, y, z):
 
 @njit(inline="always", **_jit)
 def _pair_row(wi, wo, si, so, ui, uo, ok, q):
+    # np.float64(): float32 rows are widened before any arithmetic (exactly), so they give
+    # what their float64 copy gives
     r = q * si
-    a, x, y, z = _normalize(wi[r, 0], wi[r, 1], wi[r, 2])
+    a, x, y, z = _normalize(np.float64(wi[r, 0]), np.float64(wi[r, 1]), np.float64(wi[r, 2]))
     ui[q, 0] = x
     ui[q, 1] = y
     ui[q, 2] = z
     r = q * so
-    b, x2, y2, z2 = _normalize(wo[r, 0], wo[r, 1], wo[r, 2])
+    b, x2, y2, z2 = _normalize(np.float64(wo[r, 0]), np.float64(wo[r, 1]), np.float64(wo[r, 2]))
     uo[q, 0] = x2
     uo[q, 1] = y2
     uo[q, 2] = z2
@@ -107,11 +109,39 @@ def _sample(wo, u, parallel):
 
 
 def prepare_pair(wi: np.ndarray, wo: np.ndarray):
-    """Unit (wi, wo) (N, 3) and the mask of valid, above-horizon pairs; ``wi`` and ``wo``
-    are float64 (N, 3) / (1, 3) arrays of matching row counts (checked by the caller)."""
-    wi = np.ascontiguousarray(wi)
-    wo = np.ascontiguousarray(wo)
+    """Unit float64 (wi, wo) (N, 3) and the mask of valid, above-horizon pairs; ``wi`` and
+    ``wo`` are float64 or float32 (N, 3) / (1, 3) arrays of matching row counts (checked
+    by the caller). float32 is read in place, strided or not (e.g. the two halves of
+    binary request rows: no conversion pass)."""
+    wi = _layout(wi)
+    wo = _layout(wo)
     return _pair(wi, wo, max(wi.shape[0], wo.shape[0]) >= PARALLEL_ROWS)
+
+
+@njit(parallel=True, **_jit)
+def _widen(w, parallel):
+    n = w.shape[0]
+    out = np.empty((n, 3))
+    if parallel:
+        for q in prange(n):
+            for k in range(3):
+                out[q, k] = w[q, k]
+    else:
+        for q in range(n):
+            for k in range(3):
+                out[q, k] = w[q, k]
+    return out
+
+
+def widen(w: np.ndarray) -> np.ndarray:
+    """float32 (N, 3) rows, strided or not, as C-contiguous float64 (numpy's cast of a
+    strided (N, 3) view runs one short inner loop per row: 5x slower)."""
+    return _widen(w, w.shape[0] >= PARALLEL_ROWS)
+
+
+def _layout(w: np.ndarray) -> np.ndarray:
+    # float64 contiguous as always; float32 as given (one more compiled variant, not a copy)
+    return w if w.dtype == np.float32 else np.ascontiguousarray(w)
 
 
 def prepare_sample_args(wo: np.ndarray, u: np.ndarray):
