@@ -84,20 +84,35 @@ def _rows32(body: bytes, columns: int, max_rows: int | None) -> np.ndarray:
     return np.frombuffer(body, dtype=_F32).reshape(n, columns)
 
 
-def encode_rows(*columns: np.ndarray) -> bytes:
-    """Pack arrays of shape (N,) or (N, k) side by side into float32 rows (one cast pass
-    into the answer, then the clip in float32: a value beyond float32 becomes its max)."""
-    parts = [np.asarray(c) for c in columns]
+def encode_rows(*columns: np.ndarray) -> memoryview:
+    """Pack arrays of shape (N,) or (N, k) side by side into float32 rows, a value beyond
+    the float32 range becoming its max; the bytes of the rows as a memoryview of them
+    (no copy into a ``bytes``). Batches of ``PARALLEL_ROWS`` or more are packed in one
+    compiled pass per array (numpy's cast into a strided slice, then its clip and the
+    copy out, were three passes)."""
+    parts = [np.asarray(c, dtype=np.float64) for c in columns]
     parts = [p[:, None] if p.ndim == 1 else p for p in parts]
     n = parts[0].shape[0]
     out = np.empty((n, sum(p.shape[1] for p in parts)), dtype=_F32)
     start = 0
-    with np.errstate(over="ignore"):
-        for p in parts:
-            out[:, start:start + p.shape[1]] = p
-            start += p.shape[1]
-    np.clip(out, -_F32_MAX, _F32_MAX, out=out)
-    return out.tobytes()
+    for p in parts:
+        if n >= PARALLEL_ROWS:
+            _put_clipped(p, out, start)
+        else:
+            with np.errstate(over="ignore"):
+                out[:, start:start + p.shape[1]] = p
+        start += p.shape[1]
+    if n < PARALLEL_ROWS:
+        np.clip(out, -_F32_MAX, _F32_MAX, out=out)
+    return memoryview(out).cast("B") if out.size else memoryview(b"")
+
+
+@njit(parallel=True, cache=True, nogil=True)
+def _put_clipped(part, out, start):
+    """out[:, start:start + k] = part clipped to the float32 range, then rounded."""
+    for q in prange(part.shape[0]):
+        for k in range(part.shape[1]):
+            out[q, start + k] = min(max(part[q, k], -_F32_MAX), _F32_MAX)
 
 
 def headers(count: int, channels: int) -> dict[str, str]:

@@ -33,3 +33,22 @@ def test_encode_rows_packs_columns_side_by_side_and_clips_to_float32():
     big = np.finfo(np.float32).max
     np.testing.assert_array_equal(out, np.array([[0.1, 0.2, 0.3, big, 7.0], [1.0, 2.0, 3.0, -big, 8.0]], "<f4"))
     assert codec.encode_rows(np.zeros((0, 3))) == b""
+
+
+@pytest.mark.parametrize("n", [7, codec.PARALLEL_ROWS + 3])
+def test_encode_rows_is_the_float32_cast_of_the_clipped_columns(n, rng):
+    """Against numpy's cast of each column, clipped in float64 first: the serial and the
+    compiled packing alike, values around and beyond the float32 range included."""
+    big = float(np.finfo(np.float32).max)
+    wi = rng.normal(size=(n, 3))
+    pdf = rng.normal(size=n) * 10.0 ** rng.integers(-50, 300, n)
+    w = rng.normal(size=(n, 2))
+    w[::5] = big * (1 + 1e-9)  # rounds to the max, or above it
+    pdf[::4] = 1e300  # beyond float32
+    w[::7] = -np.inf
+    pdf[::3] = 0.0
+    got = np.frombuffer(codec.encode_rows(wi, pdf, w), "<f4").reshape(n, 6)
+    want = np.concatenate([wi, pdf[:, None], w], axis=1)
+    want = np.clip(want, -big, big).astype("<f4")
+    np.testing.assert_array_equal(got, want)
+    assert np.all(np.isfinite(got))
