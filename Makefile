@@ -11,7 +11,7 @@ install: $(STAMP)
 $(STAMP): pyproject.toml clients/python/pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[train,test]' -e clients/python
+	$(PY) -m pip install --quiet -e '.[train,test]' -e 'clients/python[fast]'
 	touch $(STAMP)
 
 test: install

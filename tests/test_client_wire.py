@@ -8,7 +8,7 @@ import struct
 import numpy as np
 import pytest
 
-from brdf_client import wire
+from brdf_client import _compiled, wire
 
 
 def reference_rows(a, b) -> bytes:
@@ -31,8 +31,13 @@ def reference_rows(a, b) -> bytes:
     lambda rng, n: ([0.0, 0.0, 1.0], rng.normal(size=(n, 3))),  # a single wi broadcasts
     lambda rng, n: (rng.normal(size=(n, 3)), np.array([[0.3, -0.2, 0.9]])),  # a single wo broadcasts
 ])
-@pytest.mark.parametrize("n", [0, 1, 7, 1000])
-def test_pack_is_the_rows_of_the_format(make, n, rng):
+@pytest.mark.parametrize("n", [0, 1, 7, 1000, _compiled.MIN_ROWS + 5])
+@pytest.mark.parametrize("compiled", [True, False], ids=["numba", "numpy"])
+def test_pack_is_the_rows_of_the_format(make, n, compiled, rng, monkeypatch):
+    if compiled:
+        pytest.importorskip("numba")
+    else:
+        monkeypatch.setattr(_compiled, "packer", lambda: None)
     a, b = make(rng, n)
     got = wire.pack(a, b)
     assert got.dtype == np.dtype("<f4") and got.flags.c_contiguous and got.shape == (n, 6)
@@ -49,6 +54,28 @@ def test_spans_tile_the_batch_and_pack_each_alike(rng):
     np.testing.assert_array_equal(np.concatenate(parts), whole)
     one = np.array([[0.0, 0.0, 1.0]])
     np.testing.assert_array_equal(wire.pack_span(one, b, 600, 900), wire.pack(one, b[600:900]))
+
+
+def test_large_float_spans_are_packed_compiled_and_alike(rng, monkeypatch):
+    """The compiled loop is taken for large float64 and float32 spans (any offset, strided
+    or broadcast sides) and writes the bytes numpy writes."""
+    pytest.importorskip("numba")
+    n = 3 * _compiled.MIN_ROWS
+    a = rng.normal(size=(2 * n, 3))[::2] * 10.0 ** rng.integers(-40, 40, (n, 1))
+    b = rng.normal(size=(n, 3)).astype(np.float32)
+    a[::9] = 1e39  # beyond float32: inf, as numpy casts it
+    out = np.empty((n - 100, 6), "<f4")
+    assert _compiled.pack_into(a, b, 100, n, out)
+    assert not _compiled.pack_into(a, b, 0, _compiled.MIN_ROWS - 1, out)  # small: numpy
+    assert not _compiled.pack_into(np.zeros((n, 3), np.float16), b, 0, n, out)  # other dtypes: numpy
+    for one in (False, True):
+        x = a[:1] if one else a
+        got = wire.pack_span(x, b, 100, n)
+        monkeypatch.setattr(_compiled, "packer", lambda: None)
+        with np.errstate(over="ignore"):
+            want = wire.pack_span(x, b, 100, n)
+        monkeypatch.undo()
+        assert got.tobytes() == want.tobytes()
 
 
 def test_pack_refuses_shapes_that_are_not_rows_of_three():

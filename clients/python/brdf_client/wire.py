@@ -8,6 +8,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from . import _compiled
+
 MEDIA_TYPE = "application/octet-stream"
 #: rows per request when a batch is split (the server's limit is far larger)
 DEFAULT_CHUNK = 1 << 18
@@ -54,10 +56,14 @@ def pack_span(a: np.ndarray, b: np.ndarray, start: int, stop: int, scratch: "Scr
     interleaved as opaque 12-byte items: numpy copies them in one loop over the rows,
     where assigning ``out[:, :3]`` runs its inner loop once per row of 3 (2x slower).
     With ``scratch``, the rows and the cast triples are written into its arrays (the
-    rows returned are valid until its next use), so packing allocates nothing.
+    rows returned are valid until its next use), so packing allocates nothing. Where
+    numba is installed, large float64 and float32 batches are packed in one compiled
+    loop instead (:mod:`brdf_client._compiled`; the same bytes).
     """
     n = stop - start
     out, tmp = scratch.arrays(n) if scratch is not None else (np.empty((n, 6), dtype="<f4"), None)
+    if _compiled.pack_into(a, b, start, stop, out):
+        return out
     triples = out.view("V12")  # (n, 2): the row's first and second triple
     for k, side in enumerate((a, b)):
         part = side if len(side) == 1 else side[start:stop]
