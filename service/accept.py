@@ -57,6 +57,7 @@ class Acceptor:
         self._fd = sock.fileno()
         self._connections: dict[asyncio.BaseTransport, asyncio.BaseProtocol] = {}
         self._pending = 0  # accepted, transport not made yet
+        self._tasks: set[asyncio.Task] = set()  # the loop keeps only weak references
         self._timer: asyncio.TimerHandle | None = None
         self._waited = False
         self._closed = asyncio.Event()
@@ -88,7 +89,9 @@ class Acceptor:
         conn.setblocking(False)
         conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         self._pending += 1
-        self._loop.create_task(self._connect(conn))
+        task = self._loop.create_task(self._connect(conn))
+        self._tasks.add(task)
+        task.add_done_callback(self._tasks.discard)
 
     def _pause(self, seconds: float) -> None:
         self._loop.remove_reader(self._fd)

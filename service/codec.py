@@ -17,7 +17,7 @@ from numba import njit, prange
 
 MEDIA_TYPE = "application/octet-stream"
 ROW_COLUMNS = 6
-#: rows from which decoding runs compiled and in parallel (numpy's strided casts are slow)
+#: rows from which decoding and encoding run compiled and in parallel (numpy's strided casts are slow)
 PARALLEL_ROWS = 4096
 _F32 = np.dtype("<f4")
 _F32_MAX = float(np.finfo(np.float32).max)

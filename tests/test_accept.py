@@ -27,7 +27,7 @@ def _requests(conn, route: str) -> int:
     text = resp.read().decode()
     assert resp.status == 200
     pattern = rf'brdf_http_requests_total{{route="{re.escape(route)}",method="GET",status="200"}} (\S+)'
-    return int(float(sum(float(v) for v in re.findall(pattern, text))))
+    return int(sum(float(v) for v in re.findall(pattern, text)))
 
 
 def test_two_connections_opened_together_land_in_two_workers(tmp_path):
