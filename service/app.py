@@ -19,7 +19,7 @@ from fastapi import FastAPI
 
 from . import errors, tuning, uploads
 from .catalog import Catalog, CatalogFileError, read_document
-from .fastpath import QueryFastPath
+from .fastpath import InlineQueries, QueryFastPath
 from .metrics import Metrics, MetricsMiddleware
 from .routers import health, materials, models, queries, scenes, tables
 from .routers.scenes import scene_wavelengths
@@ -105,6 +105,11 @@ class _ServiceApp(FastAPI):
     (``fast_path = False`` before the first request leaves it out: the tests compare both)."""
 
     fast_path = True
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        #: small queries of warm materials, answered inline (the fast path and service.protocol)
+        self.inline_queries = InlineQueries(self)
 
     def build_middleware_stack(self):
         stack = super().build_middleware_stack()

@@ -87,30 +87,36 @@ def _rows32(body: bytes, columns: int, max_rows: int | None) -> np.ndarray:
 def encode_rows(*columns: np.ndarray) -> memoryview:
     """Pack arrays of shape (N,) or (N, k) side by side into float32 rows, a value beyond
     the float32 range becoming its max; the bytes of the rows as a memoryview of them
-    (no copy into a ``bytes``). Batches of ``PARALLEL_ROWS`` or more are packed in one
-    compiled pass per array (numpy's cast into a strided slice, then its clip and the
-    copy out, were three passes)."""
-    parts = [np.asarray(c, dtype=np.float64) for c in columns]
-    parts = [p[:, None] if p.ndim == 1 else p for p in parts]
-    n = parts[0].shape[0]
-    out = np.empty((n, sum(p.shape[1] for p in parts)), dtype=_F32)
+    (no copy into a ``bytes``). One compiled pass per array -- in parallel from
+    ``PARALLEL_ROWS`` rows -- casts and clips together (numpy's cast into a strided slice,
+    then its clip and the copy out, were three passes, and cost 10 us for a single row)."""
+    n = len(columns[0])
+    width = sum(1 if c.ndim == 1 else c.shape[1] for c in columns)
+    out = np.empty((n, width), dtype=_F32)
+    if n == 0 or width == 0:
+        return memoryview(b"")
+    put = _put_clipped if n >= PARALLEL_ROWS else _put_clipped_serial
     start = 0
-    for p in parts:
-        if n >= PARALLEL_ROWS:
-            _put_clipped(p, out, start)
-        else:
-            with np.errstate(over="ignore"):
-                out[:, start:start + p.shape[1]] = p
+    for c in columns:
+        p = np.asarray(c, dtype=np.float64)
+        p = p.reshape(n, -1) if p.ndim == 1 else p
+        put(p, out, start)
         start += p.shape[1]
-    if n < PARALLEL_ROWS:
-        np.clip(out, -_F32_MAX, _F32_MAX, out=out)
-    return memoryview(out).cast("B") if out.size else memoryview(b"")
+    return memoryview(out).cast("B")
 
 
 @njit(parallel=True, cache=True, nogil=True)
 def _put_clipped(part, out, start):
     """out[:, start:start + k] = part clipped to the float32 range, then rounded."""
     for q in prange(part.shape[0]):
+        for k in range(part.shape[1]):
+            out[q, start + k] = min(max(part[q, k], -_F32_MAX), _F32_MAX)
+
+
+@njit(cache=True, nogil=True)
+def _put_clipped_serial(part, out, start):
+    """:func:`_put_clipped` without the thread pool (it costs more than small batches)."""
+    for q in range(part.shape[0]):
         for k in range(part.shape[1]):
             out[q, start + k] = min(max(part[q, k], -_F32_MAX), _F32_MAX)
 

@@ -67,6 +67,7 @@ def prepare(brdf, needs) -> float:
         brdf.eval(wi, wo)
     if "pdf" in needs:
         brdf.pdf(wi, wo)
+    codec.encode_rows(np.zeros((1, 1)))  # and the small answers' packing
     return time.perf_counter() - t0
 
 

@@ -15,6 +15,11 @@ Small batches (``INLINE_ROWS`` or fewer) of a material that has already answered
 operation run inline on the event loop: they take microseconds, less than a hop to the
 thread pool. Everything else -- first use (which may build tables or compile kernels)
 and large batches -- runs in the thread pool, so the loop keeps answering ``/healthz``.
+
+:class:`InlineQueries` holds what decides and does that inline work. The HTTP protocol
+(:mod:`service.protocol`) uses it too, to answer such a request as soon as its body is
+parsed, without an ASGI task; anything it does not answer -- including every error --
+comes here as a normal request.
 """
 
 from __future__ import annotations
@@ -44,44 +49,96 @@ _BOOL = {"true": True, "1": True, "yes": True, "on": True, "t": True, "y": True,
 #: bytes of a JSON row of short numbers ([0.1,0.2,0.3], twice for eval)
 _JSON_ROW_BYTES = 32
 _JSON_HEADERS = [(b"content-type", b"application/json")]
+_BINARY_TYPE = (b"content-type", codec.MEDIA_TYPE.encode())
+#: the metrics' route name of each operation (FastAPI's path template)
+_TEMPLATES = {op: f"/v1/materials/{{material_id}}/{op}" for op in query.OPERATIONS}
 #: body bytes of about ``INLINE_ROWS`` rows, per transport
 _INLINE_BYTES = {"binary": INLINE_ROWS * codec.ROW_COLUMNS * 4, "json": INLINE_ROWS * _JSON_ROW_BYTES}
+MAX_INLINE_BYTES = max(_INLINE_BYTES.values())
 
 
-class QueryFastPath:
-    """ASGI wrapper answering the query routes of ``app`` (a FastAPI application)."""
+class InlineQueries:
+    """The inline answers of one application: which query a request names, and the answer
+    of a small batch of a material that has answered that operation before."""
 
-    def __init__(self, inner, app):
-        self.inner = inner
+    def __init__(self, app):
         self.app = app
-        self._warm: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+        #: BRDF -> operations it has answered (so compiled and built: quick to answer)
+        self.warm: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
-    async def __call__(self, scope, receive, send):
-        if scope["type"] == "http" and scope["method"] == "POST" and not scope.get("root_path"):
-            m = _ROUTE.fullmatch(scope["path"])
-            if m is not None and _ID.match(m[1]):
-                cosine = _cosine(scope.get("query_string", b""), m[2])
-                if cosine is not None:
-                    await self._query(scope, receive, send, m[1], m[2], cosine)
-                    return
-        await self.inner(scope, receive, send)
+    def route(self, scope) -> tuple[str, str, bool] | None:
+        """(material id, operation, cosine) of a query this module answers exactly as the
+        FastAPI route would, else None."""
+        if scope["method"] != "POST" or scope.get("root_path"):
+            return None
+        m = _ROUTE.fullmatch(scope["path"])
+        if m is None or not _ID.match(m[1]):
+            return None
+        cosine = _cosine(scope.get("query_string", b""), m[2])
+        return None if cosine is None else (m[1], m[2], cosine)
 
-    # -- state, honouring FastAPI's dependency overrides (as the routes see it) ------------
+    def state(self):
+        """(catalog, settings, metrics), honouring FastAPI's dependency overrides (as the
+        routes see them)."""
+        return (self._state(get_catalog, "catalog"), self._state(get_settings, "settings"),
+                self._state(get_metrics, "metrics"))
+
     def _state(self, dep, attribute):
         override = self.app.dependency_overrides.get(dep)
         return override() if override is not None else getattr(self.app.state, attribute)
 
-    async def _query(self, scope, receive, send, material_id: str, op: str, cosine: bool) -> None:
+    def warm_brdf(self, catalog, material_id: str, op: str, kind: str, body: bytes | None):
+        """The BRDF if ``body`` may be answered inline (small, the material built and warm
+        for ``op``), else None. Raises MaterialNotFound for an unknown id."""
+        if body is None or len(body) > _INLINE_BYTES[kind] or not _small(op, body):
+            return None
+        brdf = catalog.loaded(material_id)
+        return brdf if brdf is not None and op in self.warm.get(brdf, ()) else None
+
+    def answer(self, scope, route, body: bytes):
+        """(headers, content) of a query answered inline, counted in the metrics; None
+        (nothing counted) when it takes the normal path: not small, not warm, or an error."""
         t0 = time.perf_counter()
-        catalog = self._state(get_catalog, "catalog")
-        settings = self._state(get_settings, "settings")
-        metrics = self._state(get_metrics, "metrics")
+        material_id, op, cosine = route
+        try:
+            catalog, settings, metrics = self.state()
+            kind = query.transport(_media_type(scope))
+            brdf = self.warm_brdf(catalog, material_id, op, kind, body)
+            if brdf is None:
+                return None
+            content, rows, headers = query.answer(op, brdf, kind, body, settings.max_batch, cosine)
+        except Exception:  # noqa: BLE001 - the normal path answers it, with its error
+            return None
+        metrics.add_queries(op, rows)
+        metrics.observe(_TEMPLATES[op], "POST", 200, time.perf_counter() - t0)
+        return _headers(headers), content
+
+
+class QueryFastPath:
+    """ASGI wrapper answering the query routes of ``app`` (a FastAPI application whose
+    ``inline_queries`` is its :class:`InlineQueries`)."""
+
+    def __init__(self, inner, app):
+        self.inner = inner
+        self.queries: InlineQueries = app.inline_queries
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] == "http":
+            route = self.queries.route(scope)
+            if route is not None:
+                await self._query(scope, receive, send, route)
+                return
+        await self.inner(scope, receive, send)
+
+    async def _query(self, scope, receive, send, route) -> None:
+        t0 = time.perf_counter()
+        catalog, settings, metrics = self.queries.state()
+        op = route[1]
         status = 500
         try:
-            status, headers, content, rows = await self._answer(scope, receive, catalog, settings,
-                                                                material_id, op, cosine)
-            if status == 200:
-                metrics.add_queries(op, rows)
+            headers, content, rows = await self._answer(scope, receive, catalog, settings, route)
+            status = 200
+            metrics.add_queries(op, rows)
         except _Disconnected:
             return
         except Exception as e:  # noqa: BLE001 - mapped below; a 500 is a bug, logged
@@ -92,37 +149,45 @@ class QueryFastPath:
             status, detail = mapped
             headers, content = _JSON_HEADERS, JSONResponse({"detail": detail}).body  # as FastAPI renders it
         finally:
-            metrics.observe(f"/v1/materials/{{material_id}}/{op}", "POST", status, time.perf_counter() - t0)
+            metrics.observe(_TEMPLATES[op], "POST", status, time.perf_counter() - t0)
         await send({"type": "http.response.start", "status": status,
                     "headers": headers + [(b"content-length", str(len(content)).encode())]})
         await send({"type": "http.response.body", "body": content})
 
-    async def _answer(self, scope, receive, catalog, settings, material_id, op, cosine):
+    async def _answer(self, scope, receive, catalog, settings, route):
+        material_id, op, cosine = route
         catalog.entry(material_id)  # 404 before reading the body
         kind = query.transport(_media_type(scope))
         chunks, size = await _read_body(scope, receive, *query.body_limit(kind, settings))
         # a small body is joined here (cheap); a large one in the worker thread, where the
         # copy (which releases the GIL) stays off the event loop
         body = _join(chunks) if size <= _INLINE_BYTES[kind] else None
-        brdf = catalog.loaded(material_id) if body is not None and _small(op, body) else None
-        if brdf is not None and op in self._warm.get(brdf, ()):
+        brdf = self.queries.warm_brdf(catalog, material_id, op, kind, body)
+        if brdf is not None:
             content, rows, headers = query.answer(op, brdf, kind, body, settings.max_batch, cosine)
         else:
+            warm = self.queries.warm
+
             def work():
                 b = catalog.brdf(material_id)
                 out = query.answer(op, b, kind, body if body is not None else _join(chunks),
                                    settings.max_batch, cosine)
                 try:
-                    self._warm.setdefault(b, set()).add(op)
+                    warm.setdefault(b, set()).add(op)
                 except TypeError:  # not weakly referenceable: it always takes the pool
                     pass
                 return out
 
             content, rows, headers = await run_in_threadpool(work)
-        if headers is None:
-            return 200, _JSON_HEADERS, content, rows
-        return 200, [(b"content-type", codec.MEDIA_TYPE.encode())] + [
-            (k.lower().encode(), v.encode()) for k, v in headers.items()], content, rows
+        return _headers(headers), content, rows
+
+
+def _headers(headers: dict | None) -> list[tuple[bytes, bytes]]:
+    """ASGI response headers (without the length) of :func:`service.query.answer`'s headers
+    (None for JSON)."""
+    if headers is None:
+        return _JSON_HEADERS
+    return [_BINARY_TYPE] + [(k.lower().encode(), v.encode()) for k, v in headers.items()]
 
 
 class _Disconnected(Exception):

@@ -38,17 +38,19 @@ def test_encode_rows_packs_columns_side_by_side_and_clips_to_float32():
 @pytest.mark.parametrize("n", [7, codec.PARALLEL_ROWS + 3])
 def test_encode_rows_is_the_float32_cast_of_the_clipped_columns(n, rng):
     """Against numpy's cast of each column, clipped in float64 first: the serial and the
-    compiled packing alike, values around and beyond the float32 range included."""
+    parallel packing alike, values around and beyond the float32 range included, strided
+    and float32 columns too."""
     big = float(np.finfo(np.float32).max)
-    wi = rng.normal(size=(n, 3))
+    wi = rng.normal(size=(n, 6))[:, ::2]
     pdf = rng.normal(size=n) * 10.0 ** rng.integers(-50, 300, n)
     w = rng.normal(size=(n, 2))
     w[::5] = big * (1 + 1e-9)  # rounds to the max, or above it
     pdf[::4] = 1e300  # beyond float32
     w[::7] = -np.inf
     pdf[::3] = 0.0
-    got = np.frombuffer(codec.encode_rows(wi, pdf, w), "<f4").reshape(n, 6)
-    want = np.concatenate([wi, pdf[:, None], w], axis=1)
+    extra = rng.normal(size=n).astype(np.float32)
+    got = np.frombuffer(codec.encode_rows(wi, pdf, w, extra), "<f4").reshape(n, 7)
+    want = np.concatenate([wi, pdf[:, None], w, extra[:, None]], axis=1)
     want = np.clip(want, -big, big).astype("<f4")
     np.testing.assert_array_equal(got, want)
     assert np.all(np.isfinite(got))

@@ -16,6 +16,8 @@ import pytest
 from service.protocol import BodyChunkProtocol, IMPORT_PATH
 from service.testing import running_server
 
+from fake_transport import Transport
+
 pytestmark = pytest.mark.timeout(180)
 ALBEDO = 0.6
 
@@ -142,33 +144,6 @@ def test_uvicorn_loads_the_protocol_by_the_path_the_cli_gives(monkeypatch, tmp_p
     assert config.http_protocol_class is BodyChunkProtocol
 
 
-class _Transport(asyncio.Transport):
-    def __init__(self):
-        super().__init__()
-        self.written = bytearray()
-
-    def get_extra_info(self, name, default=None):
-        return {"peername": ("127.0.0.1", 5), "sockname": ("127.0.0.1", 8000)}.get(name, default)
-
-    def write(self, data):
-        self.written += data
-
-    def is_closing(self):
-        return False
-
-    def close(self):
-        pass
-
-    def pause_reading(self):
-        pass
-
-    def resume_reading(self):
-        pass
-
-    def set_write_buffer_limits(self, high=None, low=None):
-        pass
-
-
 def test_a_connection_is_busy_until_answered_and_idle_between_requests():
     """``idle``, which service.accept counts by: False for a new connection and while a
     request is in progress, True once it is answered."""
@@ -188,7 +163,7 @@ def test_a_connection_is_busy_until_answered_and_idle_between_requests():
         config = uvicorn.Config(app, http=IMPORT_PATH, lifespan="off", log_level="warning")
         config.load()
         proto = BodyChunkProtocol(config=config, server_state=ServerState(), app_state={})
-        transport = _Transport()
+        transport = Transport()
         proto.connection_made(transport)
         assert proto.idle is False  # new: busy until its first answer
         for _ in range(2):

@@ -1,0 +1,257 @@
+"""Direct answers of service.protocol: raw HTTP through the protocol on a fake transport.
+
+The reference is the same request through uvicorn's own protocol to an application
+without the fast path (FastAPI's routes): status, headers and body must be the same, and
+every small query of a warm material must be answered without an ASGI task. Plus the
+connection's life around them: pipelined requests in order, HTTP/1.0 and
+``Connection: close``, ``Expect: 100-continue``, chunked bodies, bodies cut anywhere.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+from urllib.parse import quote
+
+import numpy as np
+import pytest
+import uvicorn
+from uvicorn.protocols.http.httptools_impl import HttpToolsProtocol
+from uvicorn.server import ServerState
+
+from service import fastpath
+from service.protocol import IMPORT_PATH, BodyChunkProtocol, inline_queries
+
+from fake_transport import Transport
+from query_requests import OCTET, requests, rows, service_app
+
+pytestmark = pytest.mark.timeout(120)
+DEFAULT_HEADERS = [(b"server", b"test"), (b"date", b"Mon, 14 Dec 2026 00:00:00 GMT")]
+
+
+def _app(fast: bool = True):
+    return service_app(fast)
+
+
+def request(mat, op, q="", body=b"", headers=None, version="1.1", extra=(), length=True) -> bytes:
+    url = f"/v1/materials/{quote(mat)}/{op}" + (f"?{q}" if q else "")
+    lines = [f"POST {url} HTTP/{version}", "Host: test"]
+    lines += [f"Content-Length: {len(body)}"] if length else []
+    lines += [f"{k}: {v}" for k, v in (headers or {}).items()] + list(extra)
+    return ("\r\n".join(lines) + "\r\n\r\n").encode() + body
+
+
+def responses(buf: bytes) -> list[tuple[int, dict, bytes]]:
+    """The complete responses in ``buf``: (status, headers by lower-case name, body)."""
+    out, i = [], 0
+    while (j := buf.find(b"\r\n\r\n", i)) >= 0:
+        head = buf[i:j].decode("latin-1").split("\r\n")
+        status = int(head[0].split()[1])
+        headers = {k.lower(): v for k, v in (h.split(": ", 1) for h in head[1:])}
+        if status == 100:
+            out.append((100, headers, b""))
+            i = j + 4
+            continue
+        n = int(headers["content-length"])
+        if len(buf) < j + 4 + n:
+            break
+        out.append((status, headers, bytes(buf[j + 4:j + 4 + n])))
+        i = j + 4 + n
+    return out
+
+
+class Connection:
+    """One connection to ``app`` through ``protocol`` (a class) on a fake transport."""
+
+    def __init__(self, app, protocol=BodyChunkProtocol):
+        config = uvicorn.Config(app, http=IMPORT_PATH, lifespan="off", log_level="warning")
+        config.load()
+        state = ServerState()
+        state.default_headers = list(DEFAULT_HEADERS)
+        self.proto = protocol(config=config, server_state=state, app_state={})
+        self.transport = Transport()
+        self.proto.connection_made(self.transport)
+
+    async def send(self, *pieces: bytes, count: int = 1) -> list:
+        """Feed ``pieces`` and wait for ``count`` responses in all on this connection."""
+        for piece in pieces:
+            self.proto.data_received(piece)
+            await asyncio.sleep(0)
+        for _ in range(4000):
+            got = responses(bytes(self.transport.written))
+            if len(got) >= count:
+                return got
+            await asyncio.sleep(0.0025)
+        raise AssertionError(f"{len(got)} of {count} responses: {bytes(self.transport.written)[-300:]!r}")
+
+
+@pytest.fixture
+def tasks(monkeypatch):
+    """Counts the ASGI tasks the service's protocol starts (it starts them through
+    uvicorn's ``_start_asgi_task``)."""
+    started = []
+    real = HttpToolsProtocol._start_asgi_task
+
+    def counting(self, cycle, app):
+        started.append(cycle.scope["path"])
+        real(self, cycle, app)
+
+    monkeypatch.setattr(HttpToolsProtocol, "_start_asgi_task", counting)
+    return started
+
+
+def _inline(op, q, body, headers) -> bool:
+    """Whether a request that succeeds is one the service answers inline: small, and no
+    query string but a single ``cosine`` flag on eval (others are FastAPI's to read)."""
+    kind = "binary" if headers == OCTET else "json"
+    flag = q.partition("=")
+    plain = q == "" or (op == "eval" and flag[0] == "cosine" and "&" not in q
+                        and flag[2].lower() in ("true", "false", "1", "0", "yes", "no", "on", "off"))
+    return plain and len(body) <= fastpath._INLINE_BYTES[kind] and not (op == "sample" and b"count" in body)
+
+
+def test_direct_answers_are_the_applications_answers(tasks):
+    async def run():
+        direct, ref = Connection(_app(True)), Connection(_app(False), HttpToolsProtocol)
+        reqs = requests()
+        raws = [request(m, op, q, body, h) for m, op, q, body, h in reqs]
+        n = 0
+        for raw in raws:  # first use of every material and operation: not direct
+            n += 1
+            await direct.send(raw, count=n)
+        answered_directly = 0
+        for raw, (mat, op, q, body, h) in zip(raws, reqs):
+            before = len(tasks)
+            n += 1
+            a = (await direct.send(raw, count=n))[-1]
+            was_direct = len(tasks) == before
+            b = (await ref.send(raw, count=n - len(raws)))[-1]
+            where = f"{raw[:120]!r}"
+            assert a == b, where
+            assert was_direct == (a[0] == 200 and _inline(op, q, body, h)), where
+            answered_directly += was_direct
+        assert answered_directly >= 10  # every material and operation, besides the odd ones
+        assert a[1]["server"] == "test"  # uvicorn's default headers are sent too
+    asyncio.run(run())
+
+
+def test_direct_answers_are_counted_in_the_metrics(tasks):
+    async def run():
+        app = _app()
+        c = Connection(app)
+        body = rows(np.random.default_rng(1), 5).tobytes()
+        for k in range(4):
+            await c.send(request("white", "eval", body=body, headers=OCTET), count=k + 1)
+        assert len(tasks) == 1  # only the first
+        metrics = app.state.metrics
+        assert metrics.requests[("/v1/materials/{material_id}/eval", "POST", 200)] == 4
+        assert metrics.queries["eval"] == 20
+    asyncio.run(run())
+
+
+def test_pipelined_requests_are_answered_in_order(tasks):
+    rng = np.random.default_rng(2)
+
+    async def run():
+        c = Connection(_app())
+        small = rows(rng, 3).tobytes()
+        await c.send(request("white", "eval", body=small, headers=OCTET),
+                     request("white", "pdf", body=small, headers=OCTET), count=2)  # warm
+        batch = [request("ggx", "eval", body=rows(rng, 50).tobytes(), headers=OCTET),  # first use: a task
+                 request("white", "eval", body=rows(rng, 4).tobytes(), headers=OCTET),
+                 request("white", "pdf", body=rows(rng, 5).tobytes(), headers=OCTET),
+                 request("white", "eval", body=b"\x00" * 25, headers=OCTET),  # 400
+                 request("white", "eval", body=rows(rng, 6).tobytes(), headers=OCTET)]
+        got = (await c.send(b"".join(batch), count=7))[2:]
+        assert [r[0] for r in got] == [200, 200, 200, 400, 200]
+        assert [r[1].get("x-count") for r in got] == ["50", "4", "5", None, "6"]
+        assert "whole number of rows" in json.loads(got[3][2])["detail"]
+    asyncio.run(run())
+    assert len(tasks) == 4  # two first uses, the cold material, the error
+
+
+@pytest.mark.parametrize("version,extra", [("1.0", ()), ("1.1", ("Connection: close",))])
+def test_a_connection_the_client_closes_is_closed_after_a_direct_answer(tasks, version, extra):
+    body = rows(np.random.default_rng(3), 2).tobytes()
+
+    async def run():
+        app = _app()
+        c = Connection(app)
+        await c.send(request("white", "eval", body=body, headers=OCTET))  # warm, kept alive
+        assert not c.transport.closed
+        c2 = Connection(app)
+        got = await c2.send(request("white", "eval", body=body, headers=OCTET, version=version, extra=extra))
+        assert got[0][0] == 200 and got[0][1]["connection"] == "close" and got[0][1]["x-count"] == "2"
+        assert c2.transport.closed
+    asyncio.run(run())
+    assert len(tasks) == 1
+
+
+def test_expect_100_continue_and_chunked_bodies_go_through_the_application(tasks):
+    body = rows(np.random.default_rng(4), 2).tobytes()
+
+    async def run():
+        c = Connection(_app())
+        await c.send(request("white", "eval", body=body, headers=OCTET))  # warm
+        head = request("white", "eval", body=body, headers=OCTET, extra=("Expect: 100-continue",))[:-len(body)]
+        got = await c.send(head, count=2)
+        assert got[1][0] == 100  # the application asked for the body
+        got = await c.send(body, count=3)
+        assert got[2][0] == 200 and got[2][1]["x-count"] == "2"
+        chunked = request("white", "eval", headers=OCTET, length=False, extra=("Transfer-Encoding: chunked",))
+        chunked += b"%x\r\n" % len(body) + body + b"\r\n0\r\n\r\n"
+        got = await c.send(chunked, count=4)
+        assert got[3][0] == 200 and got[3][2] == got[2][2]
+    asyncio.run(run())
+    assert len(tasks) == 3
+
+
+def test_a_request_cut_anywhere_is_answered_directly(tasks):
+    body = rows(np.random.default_rng(5), 7).tobytes()
+    raw = request("white", "pdf", body=body, headers=OCTET)
+
+    async def run():
+        c = Connection(_app())
+        first = (await c.send(raw))[0]
+        for k, cut in enumerate([1, 30, raw.index(b"\r\n\r\n") + 2, raw.index(b"\r\n\r\n") + 4, len(raw) - 1]):
+            got = await c.send(raw[:cut], raw[cut:], count=k + 2)
+            assert got[-1] == first
+    asyncio.run(run())
+    assert len(tasks) == 1
+
+
+def test_direct_answers_only_for_the_service_with_its_fast_path():
+    app = _app()
+    assert inline_queries(app) is app.inline_queries
+    config = uvicorn.Config(app, http=IMPORT_PATH, lifespan="off")
+    config.load()
+    assert inline_queries(config.loaded_app) is app.inline_queries  # inside uvicorn's wrappers
+    assert inline_queries(_app(False)) is None
+    assert inline_queries(lambda scope, receive, send: None) is None
+
+
+def test_direct_answers_write_uvicorns_access_log_line(tasks):
+    body = rows(np.random.default_rng(6), 2).tobytes()
+    lines = []
+
+    class Lines(logging.Handler):
+        def emit(self, record):
+            lines.append(record.getMessage())
+
+    async def run():
+        c = Connection(_app())  # uvicorn's logging set-up: its access logger writes
+        access = logging.getLogger("uvicorn.access")
+        access.addHandler(handler)
+        access.setLevel(logging.INFO)
+        for k in range(2):
+            await c.send(request("white", "eval", "cosine=true", body=body, headers=OCTET), count=k + 1)
+
+    handler = Lines()
+    try:
+        asyncio.run(run())
+    finally:
+        logging.getLogger("uvicorn.access").removeHandler(handler)
+        logging.getLogger("uvicorn.access").setLevel(logging.WARNING)
+    assert lines == ['127.0.0.1:5 - "POST /v1/materials/white/eval?cosine=true HTTP/1.1" 200'] * 2
+    assert len(tasks) == 1  # the second was direct
