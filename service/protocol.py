@@ -19,7 +19,8 @@ in one write. A task, the application's middleware and the ASGI messages cost mo
 single-pair query itself. Whatever it does not answer (a cold material, an error, a body
 that turns out too large) is started as an ASGI task then, with its body already in
 place, so the application answers it as usual. Requests waiting behind one in progress
-(pipelining) keep their order: uvicorn starts each in turn, through the same hook.
+(pipelining) keep their order: uvicorn starts each in turn, through the same hook, and
+one whose body is already in is answered in the next turn of the event loop.
 
 ``idle`` tells :class:`service.accept.Acceptor` whether the connection waits between
 requests (True after an answer, until the next request begins) or is busy (a request in
@@ -28,14 +29,13 @@ progress, or a new connection that has not been answered yet).
 
 from __future__ import annotations
 
-from uvicorn.protocols.http.httptools_impl import HttpToolsProtocol
+from uvicorn.protocols.http.httptools_impl import STATUS_LINE, HttpToolsProtocol
 from uvicorn.protocols.utils import get_client_addr, get_path_with_query_string
 
 from .fastpath import MAX_INLINE_BYTES
 
 #: the ``--http`` / ``uvicorn.run(http=...)`` value naming this protocol
 IMPORT_PATH = "service.protocol:BodyChunkProtocol"
-_STATUS_200 = b"HTTP/1.1 200 OK\r\n"
 
 
 def inline_queries(app):
@@ -83,8 +83,9 @@ class BodyChunkProtocol(HttpToolsProtocol):
             super()._start_asgi_task(cycle, app)
         elif cycle.more_body:
             self._direct = (cycle, route)  # answered in on_message_complete
-        else:  # a pipelined request whose body is here already
-            self._answer(cycle, route)
+        else:  # a pipelined request whose body is here already: answered next, not from
+            # within the answer before it (a long pipeline would recurse that deep)
+            self.loop.call_soon(self._answer, cycle, route)
 
     def _route(self, cycle):
         if self._queries is None or cycle.waiting_for_100_continue:
@@ -105,6 +106,8 @@ class BodyChunkProtocol(HttpToolsProtocol):
                 self._answer(*direct)
 
     def _answer(self, cycle, route) -> None:
+        if cycle.disconnected:
+            return
         body = cycle.body if type(cycle.body) is bytes else bytes(cycle.body)
         answer = self._queries.answer(cycle.scope, route, body)
         if answer is None:  # the application answers it (the body waits in the cycle)
@@ -115,7 +118,7 @@ class BodyChunkProtocol(HttpToolsProtocol):
             scope = cycle.scope
             self.access_logger.info('%s - "%s %s HTTP/%s" %d', get_client_addr(scope), scope["method"],
                                     get_path_with_query_string(scope), scope["http_version"], 200)
-        out = [_STATUS_200]
+        out = [STATUS_LINE[200]]
         for name, value in self.server_state.default_headers + headers:
             out += [name, b": ", value, b"\r\n"]
         out.append(b"content-length: %d\r\n" % len(content))

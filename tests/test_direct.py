@@ -171,6 +171,26 @@ def test_pipelined_requests_are_answered_in_order(tasks):
     assert len(tasks) == 4  # two first uses, the cold material, the error
 
 
+def test_a_long_pipeline_behind_a_slow_request_is_answered_in_order(tasks):
+    """Requests queued behind one in progress are answered one by one as it completes --
+    each in a turn of the loop, not from within the answer before it (which would recurse
+    as deep as the pipeline is long)."""
+    rng = np.random.default_rng(7)
+
+    async def run():
+        c = Connection(_app())
+        small = rows(rng, 2).tobytes()
+        await c.send(request("white", "eval", body=small, headers=OCTET))  # warm
+        counts = [1 + k % 9 for k in range(3000)]
+        batch = [request("ggx", "eval", body=rows(rng, 60).tobytes(), headers=OCTET)]  # first use: a task
+        batch += [request("white", "eval", body=rows(rng, n).tobytes(), headers=OCTET) for n in counts]
+        got = (await c.send(b"".join(batch), count=len(batch) + 1))[1:]
+        assert [r[0] for r in got] == [200] * len(batch)
+        assert [int(r[1]["x-count"]) for r in got] == [60] + counts
+    asyncio.run(run())
+    assert len(tasks) == 2  # the two first uses
+
+
 @pytest.mark.parametrize("version,extra", [("1.0", ()), ("1.1", ("Connection: close",))])
 def test_a_connection_the_client_closes_is_closed_after_a_direct_answer(tasks, version, extra):
     body = rows(np.random.default_rng(3), 2).tobytes()
