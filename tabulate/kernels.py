@@ -3,10 +3,12 @@
 One kernel per hot path: the table's ``eval`` (both interpolations) runs here for the
 service, the benchmark, the tests and the command line alike.
 
-The conversion to half/difference angles runs inside the loop so that a query costs one
-pass over memory: for MERL's nearest lookup as :func:`models.halfdiff.to_halfdiff` does
-it, for the linear lookup by shorter forms of the same angles (:func:`_halfdiff`). The
-linear lookup reads one packed float32 array holding c f per channel and the bin weight
+The conversion to half/difference angles runs inside the kernel so that a query costs
+one pass over memory: for MERL's nearest lookup as :func:`models.halfdiff.to_halfdiff`
+does it, for the linear lookup by shorter forms of the same angles (:func:`_halfdiff`),
+written without branches so that LLVM vectorises them over a block of queries whose
+coordinates then stay in L1 for the gathers (:func:`_eval_linear`). The linear lookup
+reads one packed float32 array holding c f per channel and the bin weight
 c (0 where not valid; one weight for all channels when they are measured in the same
 bins, 16 bytes per RGB bin), so the 8 neighbours are gathered without branches and
 mostly from one cache line per (theta_h, theta_d) pair. Index conventions are those of
@@ -19,6 +21,8 @@ import math
 
 import numpy as np
 from numba import njit, prange
+
+from .prefetch import prefetch
 
 HALF_PI = 0.5 * math.pi
 
@@ -44,6 +48,23 @@ def _unit(x, y, z):
     inv = 1.0 / math.sqrt(x * x + y * y + z * z)
     z *= inv
     return x * inv, y * inv, z, z > 0.0
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _unit_lane(x, y, z):
+    """:func:`_unit` without branches (both paths computed, the result selected), with
+    the same arithmetic and so the same results, for loops that LLVM vectorises."""
+    unit = abs(x * x + y * y + z * z - 1.0) <= _UNIT_TOLERANCE
+    finite = math.isfinite(x) and math.isfinite(y) and math.isfinite(z)
+    s = max(abs(x), max(abs(y), abs(z)))
+    sc = s if (s < 1e-150 or s > 1e150) else 1.0  # x / 1.0 is x: unscaled as in _unit
+    x1 = x / sc
+    y1 = y / sc
+    z1 = z / sc
+    inv = 1.0 / math.sqrt(x1 * x1 + y1 * y1 + z1 * z1)
+    zn = z1 * inv
+    ok = (z > 0.0) if unit else (finite and s > 0.0 and zn > 0.0)
+    return (x if unit else x1 * inv), (y if unit else y1 * inv), (z if unit else zn), ok
 
 
 # atan(x) = x + x^3 p(x^2) on [0, 1]: least-squares fit of degree 12 in x^2, fitted for
@@ -82,17 +103,14 @@ def _atan2_fast(y, x):
 
     Used only for the coordinates of the linear lookup, where this precision is far
     below anything that shows; the nearest lookup keeps libm's atan2 so that it
-    reproduces MERL's reader bin for bin."""
+    reproduces MERL's reader bin for bin. atan2(0, 0) = 0."""
     ay = abs(y)
     ax = abs(x)
     big = max(ay, ax)
-    if big == 0.0:
-        return 0.0
-    a = _atan01(min(ay, ax) / big)
-    if ay > ax:
-        a = 0.5 * math.pi - a
-    if x < 0.0:
-        a = math.pi - a
+    # selects, not branches, so that loops over it vectorise
+    a = _atan01(min(ay, ax) / big if big > 0.0 else 0.0)
+    a = 0.5 * math.pi - a if ay > ax else a
+    a = math.pi - a if x < 0.0 else a
     return -a if y < 0.0 else a
 
 
@@ -105,7 +123,7 @@ def _halfdiff(ix, iy, iz, ox, oy, oz, exact):
     same angles from shorter chains, for the linear lookup: theta_d = atan2(|wi x wo|,
     1 + wi.wo) (as wi.h = (1 + wi.wo) / |h|, |wi x h| = |wi x wo| / |h|), and phi_d from
     wi's components in that frame scaled by rho |h| > 0 (atan2 needs only their ratio),
-    with the polynomial atan2."""
+    with the polynomial atan2, without branches (it vectorises)."""
     hx = ix + ox
     hy = iy + oy
     hz = iz + oz
@@ -134,12 +152,9 @@ def _halfdiff(ix, iy, iz, ox, oy, oz, exact):
     cy = iz * ox - ix * oz
     cz = ix * oy - iy * ox
     theta_d = _atan2_fast(math.sqrt(cx * cx + cy * cy + cz * cz), 1.0 + (ix * ox + iy * oy + iz * oz))
-    if rho > 0.0:
-        y = (hx * iy - hy * ix) * math.sqrt(rho2 + hz * hz)
-        dx = hz * (hx * ix + hy * iy) - rho2 * iz
-    else:  # h = n: the frame is the surface's own (phi_h = 0)
-        y = iy
-        dx = ix
+    tilted = rho > 0.0  # else h = n: the frame is the surface's own (phi_h = 0)
+    y = (hx * iy - hy * ix) * math.sqrt(rho2 + hz * hz) if tilted else iy
+    dx = hz * (hx * ix + hy * iy) - rho2 * iz if tilted else ix
     return _atan2_fast(rho, hz), theta_d, _atan2_fast(y, dx)
 
 
@@ -157,8 +172,30 @@ def _clamped(u, n):
 
 
 @njit(cache=True, inline="always")
+def _index_coords(theta_h, theta_d, phi_d, nh, nd, npd, sqrt_map):
+    """(theta_h, theta_d, phi_d) in the table's index space (bin centres at integers;
+    phi_d < 0 folded by reciprocity), without branches."""
+    if sqrt_map:
+        uh = math.sqrt(max(theta_h, 0.0) / HALF_PI) * nh - 0.5
+    else:
+        uh = theta_h / HALF_PI * nh - 0.5
+    ud = theta_d / HALF_PI * nd - 0.5
+    phi_d = phi_d + math.pi if phi_d < 0.0 else phi_d
+    return uh, ud, phi_d / math.pi * npd - 0.5
+
+
+@njit(cache=True, inline="always")
 def _interp(theta_h, theta_d, phi_d, packed, sqrt_map, out, row, missing):
-    """Weighted multilinear value at (theta_h, theta_d, phi_d) into ``out[row]`` (C columns).
+    """Weighted multilinear value at (theta_h, theta_d, phi_d) into ``out[row]`` (C columns)
+    (:func:`_blend` at the angles' index coordinates)."""
+    nh, nd, npd, n2 = packed.shape
+    uh, ud, up = _index_coords(theta_h, theta_d, phi_d, nh, nd, npd, sqrt_map)
+    _blend(uh, ud, up, packed, out, row, missing)
+
+
+@njit(cache=True, inline="always")
+def _blend(uh, ud, up, packed, out, row, missing):
+    """Weighted multilinear value at index coordinates (uh, ud, up) into ``out[row]``.
 
     ``packed`` holds c f in channels 0..C-1 and the bin weight c (0 for a bin that is not
     measured or lies below the horizon) after them: one shared weight (C + 1 channels,
@@ -167,14 +204,6 @@ def _interp(theta_h, theta_d, phi_d, packed, sqrt_map, out, row, missing):
     branch. A channel with no weighted valid neighbour gets ``missing``."""
     nh, nd, npd, n2 = packed.shape
     nc = out.shape[1]
-    if sqrt_map:
-        uh = math.sqrt(max(theta_h, 0.0) / HALF_PI) * nh - 0.5
-    else:
-        uh = theta_h / HALF_PI * nh - 0.5
-    ud = theta_d / HALF_PI * nd - 0.5
-    if phi_d < 0.0:
-        phi_d += math.pi
-    up = phi_d / math.pi * npd - 0.5
     h0, h1, th = _clamped(uh, nh)
     d0, d1, td = _clamped(ud, nd)
     kf = math.floor(up)
@@ -263,25 +292,81 @@ def eval_directions(wi, wo, values, packed, sqrt_map, nearest):
     """
     if nearest:
         return _eval_nearest(wi, wo, values, sqrt_map)
+    n = wo.shape[0] if wi.shape[0] == 1 else wi.shape[0]
+    # the linear lookup's vectorised pass reads both sides row by row: a one-row side is
+    # repeated (24 bytes a query, against ~100 ns of work)
+    if wi.shape[0] != n:
+        wi = np.repeat(wi, n, axis=0)
+    if wo.shape[0] != n:
+        wo = np.repeat(wo, n, axis=0)
     return _eval_linear(wi, wo, packed, sqrt_map, values.shape[3])
+
+
+#: queries per block of the linear lookup: its coordinates (about 2 KB per 64 queries)
+#: stay in L1 between the two passes
+BLOCK = 256
+#: how many queries ahead the gather pass prefetches a query's table rows (8 and 16
+#: measured alike, 32 slower)
+PREFETCH_AHEAD = 8
 
 
 # no fastmath: contracting hx = ix + ox into an FMA leaves rho ~ 1e-17 instead of 0 at
 # theta_h = 0 and turns phi_d by an arbitrary phi_h, unlike models.halfdiff
+@njit(cache=True, nogil=True, error_model="numpy")
+def _block_coords(wi, wo, c, nh, nd, npd, sqrt_map):
+    """First pass over a block: index coordinates (uh, ud, up) of each pair in c[0:3] and
+    1 in c[3] for a valid pair above the horizon (0 and zeros otherwise).
+
+    Written without branches (``_unit_lane``, the linear form of ``_halfdiff``, selects)
+    and with the numpy error model (no zero-division checks) so that LLVM vectorises it:
+    the arithmetic of a query is done for 4 at once, with the same results."""
+    for j in range(wi.shape[0]):
+        ix, iy, iz, oki = _unit_lane(wi[j, 0], wi[j, 1], wi[j, 2])
+        ox, oy, oz, oko = _unit_lane(wo[j, 0], wo[j, 1], wo[j, 2])
+        theta_h, theta_d, phi_d = _halfdiff(ix, iy, iz, ox, oy, oz, False)
+        uh, ud, up = _index_coords(theta_h, theta_d, phi_d, nh, nd, npd, sqrt_map)
+        ok = oki and oko
+        c[0, j] = uh if ok else 0.0
+        c[1, j] = ud if ok else 0.0
+        c[2, j] = up if ok else 0.0
+        c[3, j] = 1.0 if ok else 0.0
+
+
+@njit(cache=True, inline="always")
+def _prefetch_query(c, j, packed):
+    """Prefetch the four (theta_h, theta_d) rows that query j of a block blends from (at
+    its lower phi_d bin, not wrapped: a prefetch only needs to be close)."""
+    nh, nd, npd, _ = packed.shape
+    h0, h1, _th = _clamped(c[0, j], nh)
+    d0, d1, _td = _clamped(c[1, j], nd)
+    k = min(max(int(c[2, j]), 0), npd - 1)
+    prefetch(packed, h0, d0, k)
+    prefetch(packed, h0, d1, k)
+    prefetch(packed, h1, d0, k)
+    prefetch(packed, h1, d1, k)
+
+
 @njit(parallel=True, cache=True, nogil=True)
 def _eval_linear(wi, wo, packed, sqrt_map, channels):
-    n = wo.shape[0] if wi.shape[0] == 1 else wi.shape[0]  # a one-row side broadcasts
+    """Blocks of queries in parallel, each in two passes: the vectorised coordinates
+    (:func:`_block_coords`), then the gathers and blends, with the table rows of the
+    query ``PREFETCH_AHEAD`` further on prefetched so that cache misses overlap.
+    ``wi`` and ``wo`` have the same rows."""
+    n = wi.shape[0]
+    nh, nd, npd, _ = packed.shape
     out = np.zeros((n, channels))
-    si = 0 if wi.shape[0] == 1 else 1  # row strides: 0 broadcasts a single direction
-    so = 0 if wo.shape[0] == 1 else 1
-    for q in prange(n):
-        a = q * si
-        b = q * so
-        ix, iy, iz, oki = _unit(wi[a, 0], wi[a, 1], wi[a, 2])
-        ox, oy, oz, oko = _unit(wo[b, 0], wo[b, 1], wo[b, 2])
-        if oki and oko:
-            theta_h, theta_d, phi_d = _halfdiff(ix, iy, iz, ox, oy, oz, False)
-            _interp(theta_h, theta_d, phi_d, packed, sqrt_map, out, q, 0.0)
+    for b in prange((n + BLOCK - 1) // BLOCK):
+        start = b * BLOCK
+        m = min(n, start + BLOCK) - start
+        c = np.empty((4, BLOCK))
+        _block_coords(wi[start:start + m], wo[start:start + m], c, nh, nd, npd, sqrt_map)
+        for j in range(min(PREFETCH_AHEAD, m)):
+            _prefetch_query(c, j, packed)
+        for j in range(m):
+            if j + PREFETCH_AHEAD < m:
+                _prefetch_query(c, j + PREFETCH_AHEAD, packed)
+            if c[3, j] != 0.0:
+                _blend(c[0, j], c[1, j], c[2, j], packed, out, start + j, 0.0)
     return out
 
 

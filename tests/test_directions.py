@@ -91,3 +91,19 @@ def test_table_kernels_unit_agrees_with_normalize(rng):
         assert good == valid, row
         if valid:
             assert np.allclose((x, y, z), want, rtol=4e-16, atol=0), row
+
+
+def test_table_kernels_branch_free_unit_is_unit(rng):
+    """tabulate.kernels._unit_lane (the select form the vectorised pass uses) gives
+    _unit's direction and validity bit for bit, on the same adversarial rows."""
+    from tabulate.kernels import _unit, _unit_lane
+
+    w = np.concatenate([adversarial(rng, 400), [[5e-324, 5e-324, 5e-324], [0.0, 1.0, 5e-324],
+                                                [1e-300, 0.0, 1e-300], [1e300, 1e300, 1e300],
+                                                [0.0, 0.0, -0.0], [np.nan, 0.0, 1.0]]])
+    for row in w:
+        x, y, z, good = _unit(*row)
+        x2, y2, z2, good2 = _unit_lane(*row)
+        assert good == good2, row
+        if good:
+            assert (x, y, z) == (x2, y2, z2), row

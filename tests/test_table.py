@@ -125,7 +125,68 @@ def test_lookups_match_scalar_references(mapping, weighting, channels, per_chann
     assert np.array_equal(got, ref)
 
 
-def test_linear_returns_bin_values_at_centres():
+@pytest.mark.parametrize("n", [0, 1, 7, 255, 256, 257, 600])
+def test_linear_lookup_across_blocks_of_queries(n):
+    """The linear lookup runs over blocks of queries (a vectorised coordinate pass, then
+    gathers with prefetches some queries ahead): batches shorter than the prefetch
+    distance, ending exactly on, just after and between block boundaries, with raw
+    (scaled, tiny, huge) directions and invalid rows among them, all match the scalar
+    reference row by row."""
+    rng = np.random.default_rng(n + 5)
+    values = rng.random((7, 6, 10, 3))
+    values[rng.random(values.shape[:3]) < 0.1] = -1.0
+    table = HalfAngleTable(values)
+    wi, wo = _hemi(rng, n), _hemi(rng, n)
+    scale = 10.0 ** rng.integers(-200, 200, size=(n, 1))
+    raw_wi = wi * scale
+    raw_wo = wo.copy()
+    bad = rng.random(n) < 0.1
+    raw_wo[bad] = rng.choice([np.nan, np.inf, 0.0], size=(bad.sum(), 1))
+    below = rng.random(n) < 0.1
+    raw_wo[below, 2] *= -1
+    got = table.eval(raw_wi, raw_wo)
+    assert got.shape == (n, 3)
+    valid = ~bad & ~below
+    ref = np.array([ref_linear(values, "sqrt", a, b) if ok else np.zeros(3)
+                    for a, b, ok in zip(wi, wo, valid)]).reshape(n, 3)
+    assert np.allclose(got, ref, rtol=1e-6, atol=1e-12)
+
+
+def test_prefetch_compiles_to_a_prefetch_and_reads_nothing():
+    """tabulate.prefetch: a 4-d array's element address becomes an x86 prefetch (or the
+    target's own), the array is untouched, any index (even one past the end: a prefetch
+    cannot fault), and anything but a 4-d array is a typing error."""
+    import platform
+    import re
+
+    import numba
+    from numba import njit
+
+    from tabulate.prefetch import prefetch
+
+    @njit(cache=False)
+    def touch(a, n):
+        for i in range(n):
+            prefetch(a, i, 1, 2)
+        return a.sum()
+
+    a = np.arange(4 * 3 * 5 * 2, dtype=np.float32).reshape(4, 3, 5, 2)
+    before = a.copy()
+    assert touch(a, 6) == before.sum()
+    assert np.array_equal(a, before)
+    if platform.machine() in ("x86_64", "AMD64"):
+        asm = touch.inspect_asm(touch.signatures[0])
+        assert re.search(r"prefetcht0", asm)
+
+    @njit(cache=False)
+    def flat(a):
+        prefetch(a, 0, 0, 0)
+
+    with pytest.raises(numba.TypingError):
+        flat(np.zeros(3))
+
+
+
     rng = np.random.default_rng(5)
     values = rng.random((9, 8, 12, 3))
     table = HalfAngleTable(values)
