@@ -174,7 +174,7 @@ def _clamped(u, n):
 @njit(cache=True, inline="always")
 def _index_coords(theta_h, theta_d, phi_d, nh, nd, npd, sqrt_map):
     """(theta_h, theta_d, phi_d) in the table's index space (bin centres at integers;
-    phi_d < 0 folded by reciprocity), without branches."""
+    phi_d < 0 folded by reciprocity), with no branch that depends on the query."""
     if sqrt_map:
         uh = math.sqrt(max(theta_h, 0.0) / HALF_PI) * nh - 0.5
     else:
@@ -302,8 +302,8 @@ def eval_directions(wi, wo, values, packed, sqrt_map, nearest):
     return _eval_linear(wi, wo, packed, sqrt_map, values.shape[3])
 
 
-#: queries per block of the linear lookup: its coordinates (about 2 KB per 64 queries)
-#: stay in L1 between the two passes
+#: queries per block of the linear lookup: its coordinates (8 KB) stay in L1 between the
+#: two passes
 BLOCK = 256
 #: how many queries ahead the gather pass prefetches a query's table rows (8 and 16
 #: measured alike, 32 slower)
