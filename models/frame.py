@@ -107,6 +107,12 @@ def cos_theta(w):
     return w[:, 2]
 
 
+def cos_theta_clamped(w) -> np.ndarray:
+    """cos theta of (unnormalised) directions, (N,): 0 for invalid or below-horizon rows."""
+    unit, ok = normalize(as_directions(w))
+    return np.where(ok, np.maximum(unit[:, 2], 0.0), 0.0)
+
+
 def sin2_theta(w):
     return np.maximum(0.0, w[:, 0] ** 2 + w[:, 1] ** 2)
 

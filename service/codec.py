@@ -105,6 +105,14 @@ def encode_rows(*columns: np.ndarray) -> memoryview:
     return memoryview(out).cast("B")
 
 
+def row_bytes(rows: np.ndarray) -> memoryview:
+    """The bytes of float32 answer rows already in the wire's range (e.g.
+    :meth:`models.base.BRDF.eval_float32`), without a copy where they are little-endian
+    and C-contiguous."""
+    rows = np.ascontiguousarray(rows, dtype=_F32)
+    return memoryview(rows).cast("B") if rows.size else memoryview(b"")
+
+
 @njit(parallel=True, cache=True, nogil=True)
 def _put_clipped(part, out, start):
     """out[:, start:start + k] = part clipped to the float32 range, then rounded."""

@@ -23,17 +23,11 @@ TABLE_FORMATS = {"exr": ".exr", "merl": ".binary"}
 MAX_TABLE_CELLS = 90 * 90 * 180 * 4
 
 
-def cos_theta(w: np.ndarray) -> np.ndarray:
-    """cos theta of (unnormalised) directions, 0 for invalid or below-horizon rows."""
-    unit, ok = frame.normalize(frame.as_directions(w))
-    return np.where(ok, np.maximum(unit[:, 2], 0.0), 0.0)
-
-
 def eval_pairs(brdf, wi, wo, cosine: bool = False) -> np.ndarray:
     """f(wi, wo), (N, C); times cos theta_i when ``cosine``."""
     f = brdf.eval(wi, wo)
     if cosine:
-        f = f * cos_theta(wi)[:, None]
+        f = f * frame.cos_theta_clamped(wi)[:, None]
     return f
 
 
@@ -64,7 +58,8 @@ def prepare(brdf, needs) -> float:
     # the binary transport's float32 rows take compiled variants of their own: build them too
     wi, wo = codec.pair_views(np.array([0, 0, 1, 0, 0, 1], dtype="<f4").tobytes())
     if "eval" in needs:
-        brdf.eval(wi, wo)
+        brdf.eval_float32(wi, wo)
+        brdf.eval_float32(wi, wo, cosine=True)
     if "pdf" in needs:
         brdf.pdf(wi, wo)
     codec.encode_rows(np.zeros((1, 1)))  # and the small answers' packing

@@ -60,9 +60,9 @@ def answer(op: str, brdf, kind: str, body: bytes, max_batch: int, cosine: bool =
             a, b = codec.decode_pairs(body, max_batch)
         else:  # wi, wo: float32 views, read in place by the models
             a, b = codec.pair_views(body, max_batch)
-        if op == "eval":
-            f = compute.eval_pairs(brdf, a, b, cosine)
-            return codec.encode_rows(f), len(f), codec.headers(len(f), f.shape[1])
+        if op == "eval":  # written as the answer's float32 rows (no float64 result, no packing pass)
+            f = brdf.eval_float32(a, b, cosine)
+            return codec.row_bytes(f), len(f), codec.headers(len(f), f.shape[1])
         if op == "pdf":
             p = brdf.pdf(a, b)
             return codec.encode_rows(p), len(p), codec.headers(len(p), 1)

@@ -54,3 +54,11 @@ def test_encode_rows_is_the_float32_cast_of_the_clipped_columns(n, rng):
     want = np.clip(want, -big, big).astype("<f4")
     np.testing.assert_array_equal(got, want)
     assert np.all(np.isfinite(got))
+
+
+def test_row_bytes_are_the_little_endian_float32_rows():
+    rows = np.arange(12, dtype=np.float32).reshape(4, 3)
+    assert bytes(codec.row_bytes(rows)) == rows.astype("<f4").tobytes()
+    assert bytes(codec.row_bytes(rows[:, ::-1])) == np.ascontiguousarray(rows[:, ::-1]).tobytes()  # strided: copied
+    assert bytes(codec.row_bytes(rows.astype(">f4"))) == rows.tobytes()  # big-endian: converted
+    assert codec.row_bytes(rows[:0]).nbytes == 0

@@ -27,4 +27,5 @@ class Lambert(BRDF):
         self.albedo_ = albedo
 
     def _eval(self, wi, wo):
-        return np.broadcast_to(self.albedo_ / np.pi, (wi.shape[0], self.albedo_.size)).copy()
+        # one row, broadcast: BRDF.eval fills its result with it, eval_float32 reads it as is
+        return np.broadcast_to(self.albedo_ / np.pi, (wi.shape[0], self.albedo_.size))
