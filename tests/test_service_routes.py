@@ -130,6 +130,18 @@ def test_binary_eval_matches_closed_form_and_headers(client, rng):
     np.testing.assert_allclose(f, expect, rtol=1e-6)
 
 
+def test_binary_eval_with_cosine_is_f_times_cos_theta_i(client, rng):
+    """?cosine=true over the binary transport: f cos theta_i of the (unnormalised) wi,
+    0 below the horizon."""
+    wi, wo = 2.5 * hemisphere(rng, 1000), hemisphere(rng, 1000)
+    wi[:7, 2] *= -1
+    r = client.post("/v1/materials/rgb/eval?cosine=true", content=binary(wi, wo), headers=OCTET)
+    assert r.status_code == 200 and r.headers["x-count"] == "1000"
+    w32 = wi.astype(np.float32).astype(np.float64)
+    cos = np.maximum(w32[:, 2] / np.linalg.norm(w32, axis=1), 0.0)
+    np.testing.assert_allclose(rows(r.content, 1000), np.array(ALBEDO) / np.pi * cos[:, None], rtol=1e-6, atol=0)
+
+
 def test_pdf_both_transports_is_cosine_over_pi(client, rng):
     wi, wo = hemisphere(rng, 40), hemisphere(rng, 40)
     p = client.post("/v1/materials/white/pdf", json={"wi": wi.tolist(), "wo": wo.tolist()}).json()["pdf"]
