@@ -27,6 +27,7 @@ from typing import NamedTuple
 import numpy as np
 
 from . import frame, warps
+from .kernels import results
 
 
 class Sample(NamedTuple):
@@ -67,8 +68,6 @@ class BRDF:
         compiled pass (no float64 (N, C) array); a representation with an ``eval`` of its
         own is evaluated, then cast in the same kind of pass.
         """
-        from .kernels import results
-
         if type(self).eval is BRDF.eval:
             return self._eval_into(wi, wo, np.float32, cosine)
         f = self.eval(wi, wo)
@@ -80,8 +79,6 @@ class BRDF:
     def _eval_into(self, wi, wo, dtype, cosine: bool) -> np.ndarray:
         """``_eval`` on the valid pairs, written into a fresh (N, C) ``dtype`` answer (0 on
         invalid and below-horizon pairs) by :func:`models.kernels.results.write_rows`."""
-        from .kernels import results
-
         wi, wo, ok = frame.prepare_pair(wi, wo)
         shape = (wi.shape[0], self.channels)
         cos_z = wi[:, 2] if cosine else None  # of the unit wi: > 0 on every valid pair

@@ -23,9 +23,10 @@ def reference(r, n, c, rows, cos_z, dtype):
     return out
 
 
-@pytest.mark.parametrize("n", [1, 6, directions.PARALLEL_ROWS + 3])
+@pytest.mark.parametrize("n", [1, 6, results.NUMPY_ROWS + 5, directions.PARALLEL_ROWS + 3])
 @pytest.mark.parametrize("dtype", [np.float64, np.float32])
 def test_write_rows_is_the_assignment_product_and_clipped_cast(n, dtype, rng):
+    """numpy (few rows), serial and parallel compiled passes alike."""
     c = 3
     full = rng.normal(size=(n, c)) * np.exp(rng.uniform(-200, 200, (n, 1)))  # beyond float32 too
     cos_z = rng.random(n)

@@ -20,6 +20,9 @@ from numba import njit, prange
 from .directions import PARALLEL_ROWS
 
 F32_MAX = float(np.finfo(np.float32).max)
+#: rows below which numpy writes them: dispatching a compiled call costs about 7 us, more
+#: than numpy's work on a few rows
+NUMPY_ROWS = 256
 _NONE = np.zeros(0, dtype=np.int64)
 _ONE = np.ones(1)
 _jit = dict(cache=True, nogil=True, error_model="numpy")
@@ -55,7 +58,18 @@ def write_rows(r, out: np.ndarray, rows: np.ndarray | None = None, cos_z: np.nda
     m = out.shape[0] if rows is None else rows.shape[0]
     if m == 0 or out.shape[1] == 0:
         return out
-    r = np.broadcast_to(np.asarray(r, dtype=np.float64), (m, out.shape[1]))
+    r = np.asarray(r, dtype=np.float64)
+    if m < NUMPY_ROWS:  # the same product, clip and rounding, broadcasting as it goes
+        if cos_z is not None:
+            r = r * (cos_z if rows is None else cos_z[rows])[:, None]
+        if out.dtype == np.float32:
+            r = np.clip(r, -F32_MAX, F32_MAX)
+        if rows is None:
+            out[...] = r
+        else:
+            out[rows] = r
+        return out
+    r = np.broadcast_to(r, (m, out.shape[1]))
     limit = F32_MAX if out.dtype == np.float32 else np.inf
     _rows(r, _NONE if rows is None else rows, rows is not None, _ONE if cos_z is None else cos_z,
           cos_z is not None, limit, out, m >= PARALLEL_ROWS)
