@@ -360,14 +360,22 @@ def _eval_linear(wi, wo, packed, sqrt_map, channels):
         m = min(n, start + BLOCK) - start
         c = np.empty((4, BLOCK))
         _block_coords(wi[start:start + m], wo[start:start + m], c, nh, nd, npd, sqrt_map)
-        for j in range(min(PREFETCH_AHEAD, m)):
-            _prefetch_query(c, j, packed)
-        for j in range(m):
-            if j + PREFETCH_AHEAD < m:
-                _prefetch_query(c, j + PREFETCH_AHEAD, packed)
-            if c[3, j] != 0.0:
-                _blend(c[0, j], c[1, j], c[2, j], packed, out, start + j, 0.0)
+        _blend_block(c, m, start, packed, out, 0.0)
     return out
+
+
+@njit(cache=True, inline="always")
+def _blend_block(c, m, start, packed, out, missing):
+    """Second pass over a block of ``m`` queries with coordinates ``c``: the blend of each
+    valid one (c[3, j] != 0) into ``out[start + j]`` (``missing`` where nothing is
+    measured), with the table rows of the query ``PREFETCH_AHEAD`` further on prefetched."""
+    for j in range(min(PREFETCH_AHEAD, m)):
+        _prefetch_query(c, j, packed)
+    for j in range(m):
+        if j + PREFETCH_AHEAD < m:
+            _prefetch_query(c, j + PREFETCH_AHEAD, packed)
+        if c[3, j] != 0.0:
+            _blend(c[0, j], c[1, j], c[2, j], packed, out, start + j, missing)
 
 
 @njit(parallel=True, cache=True, nogil=True)

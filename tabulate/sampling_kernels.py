@@ -30,7 +30,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from .kernels import _atan2_fast, _halfdiff, _interp, _unit
+from .kernels import BLOCK, _atan2_fast, _blend_block, _halfdiff, _index_coords, _interp, _unit, _unit_lane
 
 HALF_PI = 0.5 * math.pi
 INV_PI = 1.0 / math.pi
@@ -328,7 +328,9 @@ def sample_directions(wo, u, SN, SG, VN, FC, T, M, GV, GP, CS, eps, values, pack
 
     Two loops: the first samples wi and its pdf, the second looks up the table for the
     weights. Kept apart, each iteration of the lookup is short, so the processor overlaps
-    the table reads of consecutive queries (fused, a sample took about 15 % longer).
+    the table reads of consecutive queries (fused, a sample took about 15 % longer); the
+    linear lookup runs as in the table's eval (:func:`tabulate.kernels._eval_linear`),
+    over blocks of coordinates computed first, then blends with the rows prefetched.
     Invalid ``wo`` (not finite, zero, at or below the horizon) or ``u`` (not finite) and
     failed samples give wi = +z, pdf 0, weight 0.
     """
@@ -410,25 +412,68 @@ def sample_directions(wo, u, SN, SG, VN, FC, T, M, GV, GP, CS, eps, values, pack
         wi[q, 1] = iy
         wi[q, 2] = iz
         pdf[q] = p
-    for q in prange(n):
-        p = pdf[q]
-        if not p > 0.0:
-            continue
-        b = q * so
-        ox, oy, oz, ok = _unit(wo[b, 0], wo[b, 1], wo[b, 2])
-        iz = wi[q, 2]
-        if _lookup(wi[q, 0], wi[q, 1], iz, ox, oy, oz, values, packed, sqrt_map, nearest, weight, q):
-            k = iz / p
-            for c in range(nc):
-                weight[q, c] *= k
-        else:  # nothing measured there: a failed sample
-            for c in range(nc):
-                weight[q, c] = 0.0
-            wi[q, 0] = 0.0
-            wi[q, 1] = 0.0
-            wi[q, 2] = 1.0
-            pdf[q] = 0.0
+    if nearest:
+        for q in prange(n):
+            if pdf[q] > 0.0:
+                b = q * so
+                ox, oy, oz, ok = _unit(wo[b, 0], wo[b, 1], wo[b, 2])
+                found = _lookup(wi[q, 0], wi[q, 1], wi[q, 2], ox, oy, oz, values, packed, sqrt_map, True, weight, q)
+                _weigh(found, wi, pdf, weight, q)
+        return wi, pdf, weight
+    # the linear lookup as the table's eval runs it: blocks of coordinates, then prefetched blends
+    nh, nd, npd, _ = packed.shape
+    for blk in prange((n + BLOCK - 1) // BLOCK):
+        start = blk * BLOCK
+        m = min(n, start + BLOCK) - start
+        c = np.empty((4, BLOCK))
+        _weight_coords(wi, wo, so, pdf, start, m, c, nh, nd, npd, sqrt_map)
+        _blend_block(c, m, start, packed, weight, -1.0)
+        for j in range(m):
+            if c[3, j] != 0.0:
+                q = start + j
+                found = False
+                for k in range(nc):  # a channel below 0: not measured there (as _lookup)
+                    if weight[q, k] < 0.0:
+                        weight[q, k] = 0.0
+                    else:
+                        found = True
+                _weigh(found, wi, pdf, weight, q)
     return wi, pdf, weight
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _weight_coords(wi, wo, so, pdf, start, m, c, nh, nd, npd, sqrt_map):
+    """Index coordinates of the sampled pairs ``start .. start + m`` into c[0:3], and 1 in
+    c[3] for those with pdf > 0 (zeros otherwise); the sampled ``wi`` is unit already, the
+    raw ``wo`` is normalised as the first loop did (``_unit_lane``: ``_unit``'s results)."""
+    for j in range(m):
+        q = start + j
+        b = q * so
+        ox, oy, oz, oko = _unit_lane(wo[b, 0], wo[b, 1], wo[b, 2])
+        theta_h, theta_d, phi_d = _halfdiff(wi[q, 0], wi[q, 1], wi[q, 2], ox, oy, oz, False)
+        uh, ud, up = _index_coords(theta_h, theta_d, phi_d, nh, nd, npd, sqrt_map)
+        ok = pdf[q] > 0.0
+        c[0, j] = uh if ok else 0.0
+        c[1, j] = ud if ok else 0.0
+        c[2, j] = up if ok else 0.0
+        c[3, j] = 1.0 if ok else 0.0
+
+
+@njit(cache=True, inline="always")
+def _weigh(found, wi, pdf, weight, q):
+    """weight = f cos(theta_i) / pdf of sample q whose f the lookup wrote into weight[q];
+    a sample where nothing is measured fails (wi = +z, pdf 0, weight 0)."""
+    if found:
+        k = wi[q, 2] / pdf[q]
+        for c in range(weight.shape[1]):
+            weight[q, c] *= k
+    else:
+        for c in range(weight.shape[1]):
+            weight[q, c] = 0.0
+        wi[q, 0] = 0.0
+        wi[q, 1] = 0.0
+        wi[q, 2] = 1.0
+        pdf[q] = 0.0
 
 
 @njit(parallel=True, cache=True, nogil=True)

@@ -186,6 +186,26 @@ def test_sample_pdf_weight_consistency(table_of, name, interpolation):
     np.testing.assert_allclose(s.weight[ok], f * (s.wi[ok, 2] / s.pdf[ok])[:, None], rtol=1e-9, atol=1e-300)
 
 
+@pytest.mark.parametrize("interpolation", ["linear", "nearest"])
+def test_weights_across_blocks_of_samples_are_the_lookup(table_of, interpolation):
+    """The weight pass (blocks of 256 samples in its linear form) gives each sample
+    eval(wi, wo) cos(theta_i) / pdf, bit for bit, at batch sizes around the block's,
+    with invalid rows among them and a broadcast wo."""
+    t = table_of("chrome").with_interpolation(interpolation)
+    rng = np.random.default_rng(13)
+    for n in (1, 7, 255, 256, 257, 600):
+        wo = _random_views(rng, max(n, 4))[:n]
+        u = rng.random((n, 3))
+        wo[5::11] = np.nan
+        for view, uni in ((wo, u), (wo[:1], u)):
+            s = t.sample(view, uni)
+            ok = s.pdf > 0
+            assert np.all(s.weight[~ok] == 0)
+            v = np.broadcast_to(view, (n, 3))[ok]
+            want = t.eval(s.wi[ok], v) * (s.wi[ok, 2] / s.pdf[ok])[:, None]
+            assert s.weight[ok].tobytes() == want.tobytes()
+
+
 def test_adversarial_input_never_nan(table_of):
     t = table_of("chrome")
     bad_wo = np.array([[np.nan, 0, 1], [np.inf, 0, 1], [0, 0, 0], [1, 0, 0], [0, 0, -1],
