@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from models import frame
+from models.kernels import results
 
 from . import codec
 
@@ -55,9 +56,12 @@ def prepare(brdf, needs) -> float:
             brdf.pdf(w, w)
         if "sample" in needs:
             brdf.sample(w, np.full((1, 3), 0.5))
-    # the binary transport's float32 rows take compiled variants of their own: build them too
-    wi, wo = codec.pair_views(np.array([0, 0, 1, 0, 0, 1], dtype="<f4").tobytes())
+    # the binary transport's float32 rows take compiled variants of their own, and the
+    # answers of larger batches the compiled result pass: build them too
+    rows = np.tile(np.array([0, 0, 1, 0, 0, 1], dtype="<f4"), results.NUMPY_ROWS)
+    wi, wo = codec.pair_views(rows.tobytes())
     if "eval" in needs:
+        brdf.eval(wi, wo)
         brdf.eval_float32(wi, wo)
         brdf.eval_float32(wi, wo, cosine=True)
     if "pdf" in needs:

@@ -66,3 +66,33 @@ def test_eval_keeps_float64_and_eval_float32_clips():
     g = b.eval_float32(wi, [0.0, 0.0, 1.0], cosine=True)
     assert g.dtype == np.float32
     assert np.array_equal(g, np.float32([[F32_MAX, -F32_MAX], [0.0, 0.0], [F32_MAX, -F32_MAX]]))
+
+
+def test_scene_preparation_builds_the_compiled_pass_of_large_answers():
+    """After service.compute.prepare, binary eval answers of large batches (with and without
+    the cosine, with invalid rows) and large float64 evals compile nothing more (in a fresh
+    process: compiled variants are per process)."""
+    import subprocess
+    import sys
+
+    code = """
+import numpy as np, models
+from models.kernels import results
+from service import codec, compute
+for spec in ({"model": "lambert", "albedo": 0.8}, {"model": "phong", "kd": 0.3, "ks": 0.5, "n": 20},
+             {"model": "microfacet", "distribution": "ggx", "alpha": 0.2, "ior": "Au"}):
+    b = models.from_spec(spec)
+    compute.prepare(b, ["eval"])
+    before = len(results._rows.signatures)
+    rows = np.random.default_rng(0).normal(size=(5000, 6)).astype("<f4")
+    rows[:, 2] = abs(rows[:, 2]); rows[:, 5] = abs(rows[:, 5])
+    for bad in (False, True):
+        if bad:
+            rows[::7, 2] = -1.0
+        wi, wo = codec.pair_views(rows.tobytes())
+        b.eval_float32(wi, wo); b.eval_float32(wi, wo, cosine=True); b.eval(wi, wo)
+    assert len(results._rows.signatures) == before, (spec, before, results._rows.signatures)
+print("ok")
+"""
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0 and r.stdout.strip() == "ok", r.stderr[-2000:]
