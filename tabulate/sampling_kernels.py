@@ -71,11 +71,20 @@ def _lookup(ix, iy, iz, ox, oy, oz, values, packed, sqrt_map, nearest, out, row)
             out[row, c] = v if v > 0.0 else 0.0
     else:
         _interp(theta_h, theta_d, phi_d, packed, sqrt_map, out, row, -1.0)
-        for c in range(nc):
-            if out[row, c] < 0.0:
-                out[row, c] = 0.0
-            else:
-                found = True
+        found = _measured(out, row)
+    return found
+
+
+@njit(cache=True, inline="always")
+def _measured(out, row):
+    """Whether the linear lookup's ``out[row]`` holds a measured value in any channel;
+    a channel with none (below 0) becomes 0."""
+    found = False
+    for c in range(out.shape[1]):
+        if out[row, c] < 0.0:
+            out[row, c] = 0.0
+        else:
+            found = True
     return found
 
 
@@ -431,13 +440,7 @@ def sample_directions(wo, u, SN, SG, VN, FC, T, M, GV, GP, CS, eps, values, pack
         for j in range(m):
             if c[3, j] != 0.0:
                 q = start + j
-                found = False
-                for k in range(nc):  # a channel below 0: not measured there (as _lookup)
-                    if weight[q, k] < 0.0:
-                        weight[q, k] = 0.0
-                    else:
-                        found = True
-                _weigh(found, wi, pdf, weight, q)
+                _weigh(_measured(weight, q), wi, pdf, weight, q)
     return wi, pdf, weight
 
 
