@@ -113,6 +113,40 @@ class InlineQueries:
         metrics.observe(_TEMPLATES[op], "POST", 200, time.perf_counter() - t0)
         return _headers(headers), content
 
+    def streams(self, scope, route, length: int) -> bool:
+        """Whether a query with a body of ``length`` bytes may be received into a buffer of
+        its own and answered by :meth:`answer_received`: binary, within the batch limit,
+        and its material built and warm for the operation (so that no error is expected;
+        one is still answered by the application)."""
+        try:
+            catalog, settings, _ = self.state()
+            if query.transport(_media_type(scope)) != "binary":
+                return False
+            if length > query.body_limit("binary", settings)[0]:
+                return False
+            brdf = catalog.loaded(route[0])
+        except Exception:  # noqa: BLE001 - the normal path answers it, with its error
+            return False
+        return brdf is not None and route[1] in self.warm.get(brdf, ())
+
+    def answer_received(self, route, body, t0: float):
+        """(headers, content) of a binary query whose whole body has been received (see
+        :meth:`streams`), counted in the metrics with ``t0`` as its start; run in a worker
+        thread. None (nothing counted) when it takes the normal path: the material is no
+        longer warm, or an error."""
+        material_id, op, cosine = route
+        try:
+            catalog, settings, metrics = self.state()
+            brdf = catalog.loaded(material_id)
+            if brdf is None or op not in self.warm.get(brdf, ()):
+                return None
+            content, rows, headers = query.answer(op, brdf, "binary", body, settings.max_batch, cosine)
+        except Exception:  # noqa: BLE001 - the normal path answers it, with its error
+            return None
+        metrics.add_queries(op, rows)
+        metrics.observe(_TEMPLATES[op], "POST", 200, time.perf_counter() - t0)
+        return _headers(headers), content
+
 
 class QueryFastPath:
     """ASGI wrapper answering the query routes of ``app`` (a FastAPI application whose

@@ -33,3 +33,20 @@ class Transport(asyncio.Transport):
 
     def set_write_buffer_limits(self, high=None, low=None):
         pass
+
+
+def feed(protocol, data: bytes, read_size: int | None = None) -> None:
+    """Hand ``data`` to ``protocol`` as an event loop's transport does: a buffered protocol
+    gets it copied into the buffers it offers, at most ``read_size`` bytes a read (and no
+    more than a buffer holds); any other gets it through ``data_received``."""
+    if not isinstance(protocol, asyncio.BufferedProtocol):
+        protocol.data_received(data)
+        return
+    view = memoryview(data)
+    while view:
+        buf = protocol.get_buffer(-1)
+        n = min(len(buf), len(view), read_size or len(view))
+        assert n > 0, "get_buffer returned an empty buffer"
+        buf[:n] = view[:n]
+        view = view[n:]
+        protocol.buffer_updated(n)

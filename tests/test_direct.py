@@ -21,9 +21,9 @@ from uvicorn.protocols.http.httptools_impl import HttpToolsProtocol
 from uvicorn.server import ServerState
 
 from service import fastpath
-from service.protocol import IMPORT_PATH, BodyChunkProtocol, inline_queries
+from service.protocol import IMPORT_PATH, BufferedHttpProtocol, inline_queries
 
-from fake_transport import Transport
+from fake_transport import Transport, feed
 from query_requests import OCTET, requests, rows, service_app
 
 pytestmark = pytest.mark.timeout(120)
@@ -62,9 +62,10 @@ def responses(buf: bytes) -> list[tuple[int, dict, bytes]]:
 
 
 class Connection:
-    """One connection to ``app`` through ``protocol`` (a class) on a fake transport."""
+    """One connection to ``app`` through ``protocol`` (a class) on a fake transport, its
+    bytes read ``read_size`` at most at a time."""
 
-    def __init__(self, app, protocol=BodyChunkProtocol):
+    def __init__(self, app, protocol=BufferedHttpProtocol, read_size: int | None = None):
         config = uvicorn.Config(app, http=IMPORT_PATH, lifespan="off", log_level="warning")
         config.load()
         state = ServerState()
@@ -72,11 +73,12 @@ class Connection:
         self.proto = protocol(config=config, server_state=state, app_state={})
         self.transport = Transport()
         self.proto.connection_made(self.transport)
+        self.read_size = read_size
 
     async def send(self, *pieces: bytes, count: int = 1) -> list:
         """Feed ``pieces`` and wait for ``count`` responses in all on this connection."""
         for piece in pieces:
-            self.proto.data_received(piece)
+            feed(self.proto, piece, self.read_size)
             await asyncio.sleep(0)
         for _ in range(4000):
             got = responses(bytes(self.transport.written))
@@ -275,3 +277,121 @@ def test_direct_answers_write_uvicorns_access_log_line(tasks):
         logging.getLogger("uvicorn.access").setLevel(logging.WARNING)
     assert lines == ['127.0.0.1:5 - "POST /v1/materials/white/eval?cosine=true HTTP/1.1" 200'] * 2
     assert len(tasks) == 1  # the second was direct
+
+
+# -- large queries received into their own buffer ------------------------------------------
+BIG_BATCH = 100_000
+
+
+def _big(rng, n, cols=6):
+    """n query rows: enough for a body over the inline size, so received, not inline."""
+    return rows(rng, n, cols).tobytes()
+
+
+def _large_requests(rng) -> list[bytes]:
+    uni = np.concatenate([rows(rng, 3000)[:, :3], rng.random((3000, 3)).astype("<f4")], axis=1).tobytes()
+    return [request("white", "eval", body=_big(rng, 100), headers=OCTET),  # just over the inline size
+            request("white", "eval", "cosine=true", body=_big(rng, 2000), headers=OCTET),
+            request("ggx", "eval", body=_big(rng, 30_000), headers=OCTET),  # 720 KB: many reads
+            request("ggx", "eval", "cosine=1", body=_big(rng, 3000), headers=OCTET),
+            request("white", "pdf", body=_big(rng, 2500), headers=OCTET),
+            request("ggx", "pdf", body=_big(rng, 4000), headers=OCTET),
+            request("ggx", "sample", body=uni, headers=OCTET)]
+
+
+@pytest.mark.parametrize("read_size", [None, 997, 65536])
+def test_large_queries_are_received_whole_and_answered_as_the_application_does(tasks, read_size):
+    """Large binary queries of warm materials: the same status, headers and body as
+    FastAPI's routes, answered without an ASGI task, however the socket's reads cut them
+    (None: up to the protocol's buffer, which may end inside a body or hold a whole
+    request)."""
+    rng = np.random.default_rng(11)
+
+    async def run():
+        direct = Connection(service_app(True, BIG_BATCH), read_size=read_size)
+        ref = Connection(service_app(False, BIG_BATCH), HttpToolsProtocol)
+        raws = _large_requests(rng)
+        n = 0
+        for raw in raws:  # first uses (each material and operation): through the application
+            n += 1
+            await direct.send(raw, count=n)
+        for raw in raws:
+            n += 1
+            before = len(tasks)
+            a = (await direct.send(raw, count=n))[-1]
+            assert len(tasks) == before, raw[:100]  # warm: no ASGI task
+            b = (await ref.send(raw, count=n - len(raws)))[-1]
+            assert a[0] == 200 and a == b, raw[:100]
+    asyncio.run(run())
+
+
+@pytest.mark.parametrize("read_size", [None, 4000])
+def test_received_queries_pipelined_with_others_are_answered_in_order(tasks, read_size):
+    """Large received queries, small direct ones and errors sent back to back on one
+    connection: answered in order, each as the application answers it. The parser that
+    saw only a received body's start is replaced, so the requests after it parse."""
+    rng = np.random.default_rng(12)
+
+    async def run():
+        app = service_app(True, BIG_BATCH)
+        c = Connection(app, read_size=read_size)
+        ref = Connection(service_app(False, BIG_BATCH), HttpToolsProtocol)
+        warm = [request("white", "eval", body=_big(rng, 200), headers=OCTET),
+                request("white", "pdf", body=_big(rng, 200), headers=OCTET)]
+        await c.send(*warm, count=2)
+        batch = [request("white", "eval", body=_big(rng, 5000), headers=OCTET),
+                 request("white", "eval", body=_big(rng, 3), headers=OCTET),  # small: direct
+                 request("white", "pdf", body=_big(rng, 9000), headers=OCTET),
+                 request("white", "eval", body=b"\x01" * 2501, headers=OCTET),  # not whole rows: 400
+                 request("white", "eval", body=_big(rng, BIG_BATCH + 1), headers=OCTET),  # 413
+                 request("nope", "eval", body=_big(rng, 200), headers=OCTET),  # 404
+                 request("white", "eval", "cosine=true", body=_big(rng, 2000), headers=OCTET)]
+        before = len(tasks)
+        got = (await c.send(b"".join(batch), count=2 + len(batch)))[2:]
+        # the first is received, the small one after it answered directly; a request whose
+        # body was read while the one before was in progress is the application's
+        assert tasks[before] == "/v1/materials/white/pdf"
+        assert [r[0] for r in got] == [200, 200, 200, 400, 413, 404, 200]
+        for raw, answer in zip(batch, got):
+            assert answer == (await ref.send(raw, count=1 + batch.index(raw)))[-1]
+        assert app.state.metrics.queries["eval"] >= 200 + 5000 + 3 + 2000
+    asyncio.run(run())
+
+
+def test_received_answers_are_counted_and_close_when_the_client_asks(tasks):
+    rng = np.random.default_rng(13)
+    body = _big(rng, 4000)
+
+    async def run():
+        app = service_app(True, BIG_BATCH)
+        c = Connection(app)
+        for k in range(3):
+            await c.send(request("white", "eval", body=body, headers=OCTET), count=k + 1)
+        metrics = app.state.metrics
+        assert metrics.requests[("/v1/materials/{material_id}/eval", "POST", 200)] == 3
+        assert metrics.queries["eval"] == 12_000
+        assert not c.transport.closed
+        c2 = Connection(app, read_size=5000)
+        got = await c2.send(request("white", "eval", body=body, headers=OCTET, version="1.0"))
+        assert got[0][0] == 200 and got[0][1]["connection"] == "close" and got[0][1]["x-count"] == "4000"
+        assert c2.transport.closed
+    asyncio.run(run())
+    assert len(tasks) == 1  # the first use only
+
+
+def test_a_client_gone_during_a_received_query_gets_nothing_and_breaks_nothing(tasks):
+    rng = np.random.default_rng(14)
+    raw = request("white", "eval", body=_big(rng, 20_000), headers=OCTET)
+
+    async def run():
+        app = service_app(True, BIG_BATCH)
+        c = Connection(app)
+        await c.send(raw)  # warm
+        for cut in (len(raw) // 2, len(raw)):  # mid-body; whole, while the answer is worked out
+            gone = Connection(app, read_size=3000)
+            feed(gone.proto, raw[:cut], gone.read_size)
+            gone.proto.connection_lost(None)
+            await asyncio.sleep(0.2)
+            assert gone.transport.written == b""
+        assert (await c.send(raw, count=2))[-1] == (await c.send(raw, count=3))[-1]  # the service is fine
+    asyncio.run(run())

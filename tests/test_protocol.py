@@ -13,10 +13,10 @@ import time
 import numpy as np
 import pytest
 
-from service.protocol import BodyChunkProtocol, IMPORT_PATH
+from service.protocol import IMPORT_PATH, BodyChunkProtocol, BufferedHttpProtocol
 from service.testing import running_server
 
-from fake_transport import Transport
+from fake_transport import Transport, feed
 
 pytestmark = pytest.mark.timeout(180)
 ALBEDO = 0.6
@@ -141,7 +141,7 @@ def test_uvicorn_loads_the_protocol_by_the_path_the_cli_gives(monkeypatch, tmp_p
     assert given["http"] == IMPORT_PATH
     config = uvicorn.Config("service.app:create_app", factory=True, http=given["http"])
     config.load()
-    assert config.http_protocol_class is BodyChunkProtocol
+    assert config.http_protocol_class is BufferedHttpProtocol
 
 
 def test_a_connection_is_busy_until_answered_and_idle_between_requests():
@@ -162,12 +162,12 @@ def test_a_connection_is_busy_until_answered_and_idle_between_requests():
     async def main():
         config = uvicorn.Config(app, http=IMPORT_PATH, lifespan="off", log_level="warning")
         config.load()
-        proto = BodyChunkProtocol(config=config, server_state=ServerState(), app_state={})
+        proto = BufferedHttpProtocol(config=config, server_state=ServerState(), app_state={})
         transport = Transport()
         proto.connection_made(transport)
         assert proto.idle is False  # new: busy until its first answer
         for _ in range(2):
-            proto.data_received(b"GET / HTTP/1.1\r\nHost: x\r\n\r\n")
+            feed(proto, b"GET / HTTP/1.1\r\nHost: x\r\n\r\n")
             await asyncio.sleep(0.01)
             assert proto.idle is False  # the request is in progress
             gate.set()
@@ -180,3 +180,65 @@ def test_a_connection_is_busy_until_answered_and_idle_between_requests():
         proto.connection_lost(None)
 
     asyncio.run(main())
+
+
+def test_uvloop_reads_into_the_protocols_buffers(monkeypatch, rng):
+    """uvloop treats a protocol as buffered only when it is not an ``asyncio.Protocol``:
+    served by uvloop, the service's protocol gets its bytes through ``get_buffer`` /
+    ``buffer_updated``, and a large warm query's body straight into its own buffer."""
+    uvloop = pytest.importorskip("uvloop")
+    import uvicorn
+    from uvicorn.server import ServerState
+
+    from query_requests import service_app
+
+    calls = {"buffer_updated": 0, "received": 0}
+    real_update, real_receive = BodyChunkProtocol.buffer_updated, BodyChunkProtocol._receive
+
+    def counting_update(self, n):
+        calls["buffer_updated"] += 1
+        real_update(self, n)
+
+    def counting_receive(self, cycle):
+        took = real_receive(self, cycle)
+        calls["received"] += took
+        return took
+
+    monkeypatch.setattr(BodyChunkProtocol, "buffer_updated", counting_update)
+    monkeypatch.setattr(BodyChunkProtocol, "_receive", counting_receive)
+    r = rows(rng, 50_000)  # 1.2 MB
+
+    async def main():
+        config = uvicorn.Config(service_app(True, 100_000), http=IMPORT_PATH, lifespan="off", log_level="warning")
+        config.load()
+        state = ServerState()
+        loop = asyncio.get_running_loop()
+        server = await loop.create_server(lambda: config.http_protocol_class(config=config, server_state=state,
+                                                                             app_state={}), "127.0.0.1", 0)
+        port = server.sockets[0].getsockname()[1]
+
+        def client():
+            conn = http.client.HTTPConnection("127.0.0.1", port, timeout=60)
+            out = []
+            for _ in range(3):  # the first warms the material, the others are received
+                conn.request("POST", "/v1/materials/white/pdf", body=r.tobytes(),
+                             headers={"Content-Type": "application/octet-stream"})
+                out.append(answer(conn))
+            conn.close()
+            return out
+
+        got = await loop.run_in_executor(None, client)
+        server.close()
+        for connection in list(state.connections):
+            connection.shutdown()
+        await server.wait_closed()
+        return got
+
+    loop = uvloop.new_event_loop()
+    try:
+        got = loop.run_until_complete(main())
+    finally:
+        loop.close()
+    for g in got:
+        np.testing.assert_allclose(g, expected_pdf(r), rtol=2e-6, atol=1e-7)
+    assert calls["received"] == 2 and calls["buffer_updated"] > 3
