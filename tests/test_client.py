@@ -78,6 +78,39 @@ def test_split_batches_in_flight_come_back_in_order(url, rng, concurrency):
     np.testing.assert_allclose(s.pdf, s.wi[:, 2] / np.pi, rtol=1e-5)
 
 
+def test_each_request_is_packed_while_the_server_answers_the_one_before(url, rng, monkeypatch):
+    """On one connection, the rows of request k + 1 are packed after request k is sent and
+    before its answer is read (so packing overlaps the server's work), in two sets of
+    arrays used in turn: the answer is still right row for row."""
+    from brdf_client import _lean, wire
+
+    events = []
+    real_pack, real_send, real_head = wire.pack_span, _lean._Connection.send, _lean._Connection.head
+
+    def pack_span(a, b, start, stop, scratch=None):
+        events.append(f"pack {start}")
+        return real_pack(a, b, start, stop, scratch)
+
+    def send(self, head, body):
+        events.append("send")
+        return real_send(self, head, body)
+
+    def head(self):
+        events.append("answer")
+        return real_head(self)
+
+    monkeypatch.setattr(wire, "pack_span", pack_span)
+    monkeypatch.setattr(_lean._Connection, "send", send)
+    monkeypatch.setattr(_lean._Connection, "head", head)
+    wi, wo = rng.normal(size=(4000, 3)), hemisphere(rng, 4000)
+    with Client(url, chunk_rows=1000, concurrency=1) as c:
+        p = c.pdf("white", wi, wo)
+    assert events == ["pack 0", "send", "pack 1000", "answer", "send", "pack 2000", "answer",
+                      "send", "pack 3000", "answer", "send", "answer"]
+    expect = np.where(wi[:, 2] > 0, wi[:, 2] / np.linalg.norm(wi, axis=1), 0) / np.pi
+    np.testing.assert_allclose(p, expect, rtol=1e-5, atol=1e-7)
+
+
 def test_an_error_in_a_split_batch_is_raised_and_the_client_stays_usable(url, rng):
     wi, wo = hemisphere(rng, 3000), hemisphere(rng, 3000)
     with Client(url, chunk_rows=400, concurrency=3) as c:

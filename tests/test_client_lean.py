@@ -177,3 +177,24 @@ def test_urls_other_than_http_are_refused():
     for url in ("ftp://h", "http://", "h:1"):
         with pytest.raises(ValueError, match="expected http"):
             QueryTransport(url, {}, 1.0)
+
+
+def test_a_retried_request_of_a_split_batch_resends_its_own_rows(rng):
+    """The client packs request k + 1 while request k is answered; when k's answer fails
+    and k is sent again, its rows are still k's (two sets of packing arrays in turn)."""
+    from brdf_client import Client
+
+    def pdf_answer(n):
+        return (f"HTTP/1.1 200 OK\r\nContent-Length: {4 * n}\r\nX-Count: {n}\r\nX-Channels: 1\r\n\r\n").encode() \
+            + np.arange(n, dtype="<f4").tobytes()
+
+    s = Script([(pdf_answer(100), None, False), (b"", None, True),  # the second: no answer
+                (pdf_answer(100), None, False), (pdf_answer(100), None, False)])
+    wi, wo = rng.random((300, 3)), rng.random((300, 3))
+    with Client(f"http://127.0.0.1:{s.port}", chunk_rows=100, concurrency=1) as c:
+        p = c.pdf("m", wi, wo)
+    s.close()
+    sent = [body for _, body in s.requests]
+    rows = np.concatenate([wi, wo], axis=1).astype("<f4")
+    assert sent == [rows[:100].tobytes(), rows[100:200].tobytes(), rows[100:200].tobytes(), rows[200:].tobytes()]
+    np.testing.assert_array_equal(p, np.tile(np.arange(100, dtype="<f4"), 3))

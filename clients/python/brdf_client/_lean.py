@@ -197,18 +197,21 @@ class QueryTransport:
         lines += [f"{k}: {v}" for k, v in {**self._headers, **headers}.items()]
         return ("\r\n".join(lines) + "\r\n\r\n").encode("latin-1")
 
-    def post(self, path: str, body, headers: dict[str, str], into=None):
+    def post(self, path: str, body, headers: dict[str, str], into=None, sent=None):
         """(status, lower-case headers, content) of one POST; raises ``RETRYABLE`` errors
         (or ``TimeoutError``) with the connection dropped.
 
         ``into(headers, length)``, when given, returns the writable buffer a successful
         answer's body is read into (content is then None); it may raise to refuse the
-        answer.
+        answer. ``sent()``, when given, is called once the request has been handed to the
+        socket, before the answer is awaited (the caller's work meanwhile).
         """
         body = memoryview(body).cast("B")
         conn = self._connection()
         try:
             conn.send(self._head(path, len(body), headers), body)
+            if sent is not None:
+                sent()
             status, keep_alive, answer_headers = conn.head()
             connection = answer_headers.get("connection", "").lower()
             keep_alive = ("keep-alive" in connection) if not keep_alive else ("close" not in connection)

@@ -71,12 +71,14 @@ class Client:
                 time.sleep(common.BACKOFF_S * 2**attempt)
                 attempt += 1
 
-    def _post_rows(self, path: str, body, into=None):
-        """One binary query on the lean transport, retried after connection errors."""
+    def _post_rows(self, path: str, body, into=None, sent=None):
+        """One binary query on the lean transport, retried after connection errors;
+        ``sent()`` is called once the request has left (see ``QueryTransport.post``)."""
         attempt = 0
         while True:
             try:
-                status, headers, content = self._queries.post(path, body, {"Content-Type": wire.MEDIA_TYPE}, into)
+                status, headers, content = self._queries.post(path, body, {"Content-Type": wire.MEDIA_TYPE},
+                                                              into, sent)
                 break
             except TimeoutError as e:
                 raise TransportError(f"POST {path}: {e!r}") from e
@@ -93,29 +95,48 @@ class Client:
         a, b, n = common.query_sides(op, a, b)
         path = common.query_path(material, op) + (f"?{urlencode(params)}" if params else "")
         answer = wire.Answer(op, n)
-        scratch = threading.local()  # this call's packing arrays, one set per sending thread
-
-        def one(span):
-            if not hasattr(scratch, "arrays"):
-                scratch.arrays = wire.Scratch()
-            rows = wire.pack_span(a, b, *span, scratch.arrays)  # packed where it is sent
-            headers, content = self._post_rows(path, memoryview(rows).cast("B"),  # no copy
-                                               lambda h, length: answer.slot(span, h, length))
-            if content is not None:  # a 200 without a length: read whole, then placed
-                answer.slot(span, headers, len(content))[:] = content
-
         spans = wire.spans(n, self.chunk_rows)
-        if len(spans) == 1 or self.concurrency == 1:
-            for s in spans:
-                one(s)
+        lanes = min(self.concurrency, len(spans))
+        stop = threading.Event()  # set by a lane that failed: the others send no more
+
+        def lane(k: int) -> None:
+            """Spans k, k + lanes, ... one after another on this thread's connection, each
+            packed while the server works on the one before (into two sets of packing
+            arrays in turn, reused by the lane's requests: a request sent again after a
+            failed answer still finds its rows)."""
+            mine = spans[k::lanes]
+            scratch = (wire.Scratch(), wire.Scratch())
+            rows = wire.pack_span(a, b, *mine[0], scratch[0])
+            for j, span in enumerate(mine):
+                ahead = []
+
+                def pack_next(j=j):
+                    if j + 1 < len(mine) and not ahead:
+                        ahead.append(wire.pack_span(a, b, *mine[j + 1], scratch[(j + 1) % 2]))
+
+                if stop.is_set():
+                    return
+                try:
+                    headers, content = self._post_rows(path, memoryview(rows).cast("B"),  # no copy
+                                                       lambda h, length, span=span: answer.slot(span, h, length),
+                                                       pack_next)
+                except BaseException:
+                    stop.set()
+                    raise
+                if content is not None:  # a 200 without a length: read whole, then placed
+                    answer.slot(span, headers, len(content))[:] = content
+                pack_next()  # if the request went out without calling it
+                rows = ahead[0] if ahead else None
+
+        if lanes == 1:
+            lane(0)
         else:
-            futures = [self._executor().submit(one, s) for s in spans]
+            futures = [self._executor().submit(lane, k) for k in range(lanes)]
             try:
                 for f in futures:
                     f.result()
             finally:
-                for f in futures:  # after an error, the requests not yet sent are not sent
-                    f.cancel()
+                stop.set()  # after an error, the requests not yet sent are not sent
         return wire.finish(op, answer.rows)
 
     def _executor(self) -> ThreadPoolExecutor:
