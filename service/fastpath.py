@@ -18,8 +18,10 @@ and large batches -- runs in the thread pool, so the loop keeps answering ``/hea
 
 :class:`InlineQueries` holds what decides and does that inline work. The HTTP protocol
 (:mod:`service.protocol`) uses it too, to answer such a request as soon as its body is
-parsed, without an ASGI task; anything it does not answer -- including every error --
-comes here as a normal request.
+parsed, without an ASGI task, and to answer a large binary query of a warm material whose
+body it has received into a buffer of its own (:meth:`InlineQueries.streams`,
+:meth:`InlineQueries.answer_received`, in a worker thread); anything it does not answer
+-- including every error -- comes here as a normal request.
 """
 
 from __future__ import annotations
