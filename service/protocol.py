@@ -47,7 +47,9 @@ new connection that has not been answered yet).
 from __future__ import annotations
 
 import asyncio
+import os
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 import httptools
 import numpy as np
@@ -63,6 +65,17 @@ SEPARATE_BYTES = 1 << 16
 
 #: the ``--http`` / ``uvicorn.run(http=...)`` value naming this protocol
 IMPORT_PATH = "service.protocol:BufferedHttpProtocol"
+
+
+_threads: ThreadPoolExecutor | None = None
+
+
+def _query_threads() -> ThreadPoolExecutor:
+    """The worker threads of received queries (as many as asyncio's default executor)."""
+    global _threads
+    if _threads is None:
+        _threads = ThreadPoolExecutor(min(32, (os.cpu_count() or 1) + 4), thread_name_prefix="brdf-query")
+    return _threads
 
 
 def inline_queries(app):
@@ -211,23 +224,35 @@ class BodyChunkProtocol(HttpToolsProtocol):
                 self._answer(*direct)
 
     def _answer_received(self, r: _Received) -> None:
-        """Answer a received body in a worker thread, then write the answer (or start the
-        application on it: a cold material, an error)."""
+        """Answer a received body in a worker thread, which hands the answer back to the
+        event loop in one call (no futures: their callbacks cost a second turn of the
+        loop)."""
         body = r.view.obj  # the whole buffer (the view's slices are of it)
-        work = self.loop.run_in_executor(None, self._queries.answer_received, r.route, body, r.t0)
+        loop = self.loop
 
-        def done(future) -> None:
-            cycle = r.cycle
-            if cycle.disconnected or future.cancelled():
-                return
-            answer = future.result()
-            if answer is None:
-                cycle.body = body.tobytes()
-                super(BodyChunkProtocol, self)._start_asgi_task(cycle, self.app)
-            else:
-                self._write(cycle, *answer)
+        def work() -> None:
+            answer = None
+            try:
+                answer = self._queries.answer_received(r.route, body, r.t0)
+            finally:
+                try:
+                    loop.call_soon_threadsafe(self._finish_received, r, body, answer)
+                except RuntimeError:  # the loop has closed: the server is gone
+                    pass
 
-        work.add_done_callback(done)
+        _query_threads().submit(work)
+
+    def _finish_received(self, r: _Received, body, answer) -> None:
+        """Write the answer of a received query, or start the application on its body (a
+        cold or replaced material, an error), unless the client has gone."""
+        cycle = r.cycle
+        if cycle.disconnected:
+            return
+        if answer is None:
+            cycle.body = body.tobytes()
+            super()._start_asgi_task(cycle, self.app)
+        else:
+            self._write(cycle, *answer)
 
     def _answer(self, cycle, route) -> None:
         if cycle.disconnected:
