@@ -278,7 +278,7 @@ def _latency(url: str, ctx: Context, rng) -> str:
     text += (f"\n\nJSON single-pair p50 {p50:.2f} ms with `http.client`: target <= 1 ms "
              f"{'met' if p50 <= 1 else 'missed'}. Through httpx the same request takes {p50_httpx:.2f} ms: "
              f"the difference is httpx's own per-request work in the client process (which is why "
-             f"`brdf_client` sends its queries over `http.client`).\n\n")
+             f"`brdf_client` sends its queries over its own HTTP/1.1 transport, `brdf_client._lean`).\n\n")
     text += table(["pairs", "JSON ms", "binary ms", "JSON / binary"], cost)
     return text
 
