@@ -94,8 +94,20 @@ class InlineQueries:
         for ``op``), else None. Raises MaterialNotFound for an unknown id."""
         if body is None or len(body) > _INLINE_BYTES[kind] or not _small(op, body):
             return None
+        return self._warm(catalog, material_id, op)
+
+    def _warm(self, catalog, material_id: str, op: str):
+        """The material's BRDF if it is built and has answered ``op`` before, else None.
+        Raises MaterialNotFound for an unknown id."""
         brdf = catalog.loaded(material_id)
         return brdf if brdf is not None and op in self.warm.get(brdf, ()) else None
+
+    @staticmethod
+    def _counted(metrics, op: str, rows: int, t0: float, headers, content):
+        """The answer of a query answered here, after counting it as the routes do."""
+        metrics.add_queries(op, rows)
+        metrics.observe(_TEMPLATES[op], "POST", 200, time.perf_counter() - t0)
+        return _headers(headers), content
 
     def answer(self, scope, route, body: bytes):
         """(headers, content) of a query answered inline, counted in the metrics; None
@@ -111,9 +123,7 @@ class InlineQueries:
             content, rows, headers = query.answer(op, brdf, kind, body, settings.max_batch, cosine)
         except Exception:  # noqa: BLE001 - the normal path answers it, with its error
             return None
-        metrics.add_queries(op, rows)
-        metrics.observe(_TEMPLATES[op], "POST", 200, time.perf_counter() - t0)
-        return _headers(headers), content
+        return self._counted(metrics, op, rows, t0, headers, content)
 
     def streams(self, scope, route, length: int) -> bool:
         """Whether a query with a body of ``length`` bytes may be received into a buffer of
@@ -126,10 +136,9 @@ class InlineQueries:
                 return False
             if length > query.body_limit("binary", settings)[0]:
                 return False
-            brdf = catalog.loaded(route[0])
+            return self._warm(catalog, route[0], route[1]) is not None
         except Exception:  # noqa: BLE001 - the normal path answers it, with its error
             return False
-        return brdf is not None and route[1] in self.warm.get(brdf, ())
 
     def answer_received(self, route, body, t0: float):
         """(headers, content) of a binary query whose whole body has been received (see
@@ -139,15 +148,13 @@ class InlineQueries:
         material_id, op, cosine = route
         try:
             catalog, settings, metrics = self.state()
-            brdf = catalog.loaded(material_id)
-            if brdf is None or op not in self.warm.get(brdf, ()):
+            brdf = self._warm(catalog, material_id, op)
+            if brdf is None:
                 return None
             content, rows, headers = query.answer(op, brdf, "binary", body, settings.max_batch, cosine)
         except Exception:  # noqa: BLE001 - the normal path answers it, with its error
             return None
-        metrics.add_queries(op, rows)
-        metrics.observe(_TEMPLATES[op], "POST", 200, time.perf_counter() - t0)
-        return _headers(headers), content
+        return self._counted(metrics, op, rows, t0, headers, content)
 
 
 class QueryFastPath:

@@ -395,3 +395,30 @@ def test_a_client_gone_during_a_received_query_gets_nothing_and_breaks_nothing(t
             assert gone.transport.written == b""
         assert (await c.send(raw, count=2))[-1] == (await c.send(raw, count=3))[-1]  # the service is fine
     asyncio.run(run())
+
+
+def test_a_received_query_whose_material_was_replaced_meanwhile_is_the_applications(tasks):
+    """The material is looked up again once the body is in: replaced (deleted and created
+    anew, so cold) while its body arrived, the query goes to the application and gets the
+    new material's answer."""
+    rng = np.random.default_rng(15)
+    body = _big(rng, 3000)
+    raw = request("x", "eval", body=body, headers=OCTET)
+
+    async def run():
+        app = service_app(True, BIG_BATCH)
+        catalog = app.state.catalog
+        catalog.add("x", {"model": "lambert", "albedo": 0.2})
+        c = Connection(app)
+        await c.send(raw)  # warm
+        before = len(tasks)
+        feed(c.proto, raw[:len(raw) // 2])  # received, half of it so far
+        catalog.remove("x")
+        catalog.add("x", {"model": "lambert", "albedo": 0.6})
+        got = await c.send(raw[len(raw) // 2:], count=2)
+        assert got[0][0] == got[1][0] == 200
+        values = np.frombuffer(got[1][2], "<f4").reshape(-1, 3)
+        ok = np.frombuffer(body, "<f4").reshape(-1, 6)[:, [2, 5]].min(axis=1) > 0
+        np.testing.assert_allclose(values[ok], 0.6 / np.pi, rtol=1e-6)
+        assert len(tasks) == before + 1  # the application answered it
+    asyncio.run(run())
