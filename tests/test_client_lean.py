@@ -5,7 +5,10 @@ that are not HTTP or stop short. The answers are written out by hand here."""
 
 from __future__ import annotations
 
+import shutil
 import socket
+import ssl
+import subprocess
 import threading
 import time
 
@@ -21,8 +24,9 @@ class Script:
     """A server on 127.0.0.1 that reads each request whole (by its Content-Length) and
     answers it with the next scripted answer: (bytes, piece size or None, close after)."""
 
-    def __init__(self, answers):
+    def __init__(self, answers, tls=None):
         self.answers = list(answers)
+        self.tls = tls  # a server-side ssl.SSLContext: the connections are TLS
         self.requests: list[tuple[bytes, bytes]] = []  # (head, body)
         self.connections = 0
         self.sock = socket.create_server(("127.0.0.1", 0))
@@ -37,6 +41,8 @@ class Script:
             except OSError:
                 return
             self.connections += 1
+            if self.tls is not None:
+                conn = self.tls.wrap_socket(conn, server_side=True)
             with conn, conn.makefile("rb") as f:  # both closed: the peer sees the end
                 conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
                 while self.answers:
@@ -198,3 +204,29 @@ def test_a_retried_request_of_a_split_batch_resends_its_own_rows(rng):
     rows = np.concatenate([wi, wo], axis=1).astype("<f4")
     assert sent == [rows[:100].tobytes(), rows[100:200].tobytes(), rows[100:200].tobytes(), rows[200:].tobytes()]
     np.testing.assert_array_equal(p, np.tile(np.arange(100, dtype="<f4"), 3))
+
+
+def test_https_sends_the_same_request_and_reads_the_answer(tmp_path, rng, monkeypatch):
+    """Over TLS the request is sent in two writes (no sendmsg on TLS sockets); the server
+    gets the same bytes and the answer is read as over plain TCP."""
+    if shutil.which("openssl") is None:
+        pytest.skip("openssl is needed to make a test certificate")
+    key, cert = tmp_path / "key.pem", tmp_path / "cert.pem"
+    subprocess.run(["openssl", "req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", str(key), "-out",
+                    str(cert), "-days", "1", "-subj", "/CN=127.0.0.1", "-addext", "subjectAltName=IP:127.0.0.1"],
+                   check=True, capture_output=True)
+    server_tls = ssl.SSLContext(ssl.PROTOCOL_TLS_SERVER)
+    server_tls.load_cert_chain(cert, key)
+    client_tls = ssl.create_default_context(cafile=str(cert))
+    monkeypatch.setattr(ssl, "create_default_context", lambda: client_tls)
+    payload = bytes(range(256)) * 300
+    s = Script([(ok(payload), None, False), (ok(b"again"), 5, False)], tls=server_tls)
+    t = QueryTransport(f"https://127.0.0.1:{s.port}", {}, 5.0)
+    rows = rng.random((50_000, 6)).astype("<f4")
+    out = bytearray(len(payload))
+    assert t.post("/q", memoryview(rows).cast("B"), {}, lambda h, n: out)[::2] == (200, None)
+    assert bytes(out) == payload and s.requests[0][1] == rows.tobytes()
+    assert t.post("/q", b"", {})[2] == b"again" and s.connections == 1
+    assert isinstance(t._local.conn.sock, ssl.SSLSocket) and not t._local.conn.vectored
+    t.close()
+    s.close()
