@@ -12,9 +12,7 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
 
 WORKDIR /opt/brdf
 COPY pyproject.toml README.md ./
-COPY models ./models
-COPY tabulate ./tabulate
-COPY service ./service
+COPY brdf ./brdf
 
 # the project without the `train` extra (no torch); a non-root user owns only the data dir
 RUN pip install --no-cache-dir . \

@@ -29,4 +29,4 @@ clean: clean-cache
 # numba's cache (cache=True) checks only the file of the compiled function itself: after
 # editing a kernel helper that another module inlines, drop the cache
 clean-cache:
-	find models tabulate service -name '*.nbi' -delete -o -name '*.nbc' -delete
+	find brdf -name '*.nbi' -delete -o -name '*.nbc' -delete

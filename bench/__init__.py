@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 # idle numba / BLAS threads sleep instead of spinning (before numpy loads), so that one
 # measurement's leftover spinning does not slow the next, nor a server under test
-from service.tuning import quiet_idle_threads
+from brdf.service.tuning import quiet_idle_threads
 
 quiet_idle_threads()
 from typing import Callable

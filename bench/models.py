@@ -16,7 +16,7 @@ import sys
 
 import numpy as np
 
-import models as _models
+from brdf import models as _models
 
 from . import Context, section
 from .cases import load as load_cases

@@ -4,8 +4,8 @@
   (as ``brdf bake chrome`` makes them), and Cook-Torrance copper at m = 0.1 and 0.3 (the
   analytic model itself).
 * Per material: parameters and ONNX file size, the time of the whole ``fit`` call (pairs,
-  training, validation; wall and CPU), and E (:func:`tabulate.metrics.projected_rmse`) and
-  the log error (:func:`tabulate.metrics.log_error`) of the ONNX file served by the
+  training, validation; wall and CPU), and E (:func:`brdf.tabulate.metrics.projected_rmse`) and
+  the log error (:func:`brdf.tabulate.metrics.log_error`) of the ONNX file served by the
   ``neural`` model against the source on 2^20 random pairs (2^16 quick), beside the size
   and the same two errors of the 90x90x180 table (against the shipped fit for the MERL
   materials, against the model for copper).
@@ -33,7 +33,7 @@ COPPER = {"model": "cook-torrance", "ks": 1.0, "rho": 0.0, "ior": "Cu"}
 
 
 def sources(quick: bool):
-    from tabulate.nbrdf import MATERIALS
+    from brdf.tabulate.neural.nbrdf import MATERIALS
 
     out = [(m, {"model": "nbrdf", "material": m}) for m in MATERIALS]
     out += [(f"copper m={m}", {**COPPER, "m": [m]}) for m in (0.1, 0.3)]
@@ -44,9 +44,9 @@ def sources(quick: bool):
 
 @section("neural", "Neural fits: size, training time, error, ONNX eval speed")
 def run(ctx: Context) -> str:
-    import models
-    import tabulate
-    from tabulate import metrics
+    from brdf import models
+    from brdf import tabulate
+    from brdf.tabulate import metrics
 
     pairs = 1 << 16 if ctx.quick else 1 << 20
     kw = dict(epochs=3, samples=1 << 16) if ctx.quick else {}

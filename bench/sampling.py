@@ -43,9 +43,9 @@ def _eta(y):
 
 
 def _materials(tmp, quick):
-    import models
-    import tabulate
-    from tabulate.nbrdf import MATERIALS
+    from brdf import models
+    from brdf import tabulate
+    from brdf.tabulate.neural.nbrdf import MATERIALS
 
     names = list(ANALYTIC) + list(MATERIALS)
     if quick:
@@ -66,8 +66,9 @@ def _materials(tmp, quick):
 def run(ctx: Context) -> str:
     import numba
 
-    from models import warps
-    from tabulate import metrics, sampling
+    from brdf.models import warps
+    from brdf.tabulate import metrics
+    from brdf.tabulate.sampling import sampler as sampling
 
     n_eta = 1 << (14 if ctx.quick else 17)
     pairs = 1 << (16 if ctx.quick else 20)

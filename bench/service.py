@@ -178,13 +178,13 @@ def _throughput(urls: dict[int, str], ctx: Context, rng) -> str:
     ``urls``: workers -> URL of a server started with that many workers. In-process
     baseline: the faster of ``brdf.eval`` on one batch at a time and on all the batches in
     one call, on the same (float32-exact) directions, with the server's allocator settings
-    (:func:`service.tuning.keep_freed_memory`). Over loopback: one request at a time (a
+    (:func:`brdf.service.tuning.keep_freed_memory`). Over loopback: one request at a time (a
     call per batch), and one call over all the batches, which the client splits into
     65,536-pair requests with ``Client.concurrency`` of them in flight.
     """
-    import models
+    from brdf import models
     from brdf_client import Client
-    from service import tuning
+    from brdf.service import tuning
 
     tuning.keep_freed_memory()  # as the server: no page faults on every new array
     n = BATCH * BATCHES
@@ -284,7 +284,7 @@ def _latency(url: str, ctx: Context, rng) -> str:
 
 
 def _requests_per_second(catalog: Path, ctx: Context) -> str:
-    from service.testing import running_server
+    from brdf.service.testing import running_server
 
     seconds = 3.0 if ctx.quick else 10.0
     rows = []
@@ -303,7 +303,7 @@ def _requests_per_second(catalog: Path, ctx: Context) -> str:
 
 
 def _load_test(catalog: Path, ctx: Context) -> str:
-    from service.testing import running_server
+    from brdf.service.testing import running_server
 
     seconds = 10.0 if ctx.quick else 60.0
     scene = catalog.parent / "scene.json"
@@ -331,7 +331,7 @@ def _load_test(catalog: Path, ctx: Context) -> str:
 
 
 def _startup(folder: Path, ctx: Context) -> str:
-    from service.testing import running_server
+    from brdf.service.testing import running_server
 
     few = _write_catalog(folder, MATERIALS, "three.json")
     many_entries = list(MATERIALS)
@@ -363,7 +363,7 @@ def _startup(folder: Path, ctx: Context) -> str:
 
 @section("service", "HTTP service (loopback)")
 def run(ctx: Context) -> str:
-    from service.testing import running_server
+    from brdf.service.testing import running_server
 
     rng = np.random.default_rng(ctx.seed)
     parts = []

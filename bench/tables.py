@@ -34,7 +34,7 @@ def _hemisphere(rng, n):
 
 def numpy_trilinear(values, wi, wo):
     """The straightforward numpy lookup the kernel is compared with (sqrt mapping)."""
-    from models.halfdiff import to_halfdiff
+    from brdf.models.halfdiff import to_halfdiff
 
     nh, nd, npd, _ = values.shape
     th, _, td, pd = to_halfdiff(wi, wo)
@@ -57,8 +57,8 @@ def numpy_trilinear(values, wi, wo):
 
 @section("tables", "Half-angle tables: eval of a MERL file, loading, baking")
 def run(ctx: Context) -> str:
-    import models
-    import tabulate
+    from brdf import models
+    from brdf import tabulate
 
     rng = np.random.default_rng(ctx.seed)
     n = ctx.n

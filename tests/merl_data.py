@@ -13,7 +13,7 @@ import struct
 
 import numpy as np
 
-from tabulate.nbrdf import NeuralMERL
+from brdf.tabulate.neural.nbrdf import NeuralMERL
 
 SCALES = (1.0 / 1500.0, 1.15 / 1500.0, 1.66 / 1500.0)
 NH, ND, NP = 90, 90, 180

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-import models
+from brdf import models
 
 THETA_O_DEG = (0.0, 60.0, 85.0)
 PHI_O_DEG = (0.0, 45.0, 110.0)
@@ -238,7 +238,8 @@ def resolve(spec: dict) -> dict:
 @functools.lru_cache(maxsize=None)
 def _onnx_export(material: str) -> str:
     """Export the shipped NBRDF fit of ``material`` to an ONNX file in a temporary folder."""
-    from tabulate import nbrdf, onnx_export
+    from brdf.tabulate.neural import nbrdf
+    from brdf.tabulate.neural import onnx_export
 
     folder = _scratch()
     path = os.path.join(folder, f"{material}.onnx")

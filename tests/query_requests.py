@@ -8,10 +8,10 @@ import json
 
 import numpy as np
 
-from service.app import create_app
-from service.catalog import Catalog
-from service.deps import get_catalog, get_settings
-from service.settings import Settings
+from brdf.service.app import create_app
+from brdf.service.catalog import Catalog
+from brdf.service.deps import get_catalog, get_settings
+from brdf.service.settings import Settings
 
 OCTET = {"Content-Type": "application/octet-stream"}
 JSON = {"Content-Type": "application/json"}

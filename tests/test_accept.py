@@ -14,8 +14,8 @@ import time
 
 import pytest
 
-from service import accept
-from service.testing import running_server
+from brdf.service import accept
+from brdf.service.testing import running_server
 
 pytestmark = pytest.mark.timeout(240)
 
@@ -197,7 +197,7 @@ def test_the_cli_runs_several_workers_on_the_acceptor_loop(monkeypatch, tmp_path
 
     import uvicorn
 
-    from service import cli
+    from brdf.service import cli
 
     monkeypatch.setenv("BRDF_DATA_DIR", str(tmp_path))
 
@@ -214,5 +214,5 @@ def test_the_cli_runs_several_workers_on_the_acceptor_loop(monkeypatch, tmp_path
 
     several, one = serve("--workers", "2"), serve()
     assert several["loop"] == accept.LOOP_PATH and one["loop"] == "auto"
-    assert uvicorn.Config("service.app:create_app", loop=several["loop"]).get_loop_factory() is accept.new_event_loop
-    assert several["log_config"]["loggers"]["service"]["handlers"] == ["default"]
+    assert uvicorn.Config("brdf.service.app:create_app", loop=several["loop"]).get_loop_factory() is accept.new_event_loop
+    assert several["log_config"]["loggers"]["brdf.service"]["handlers"] == ["default"]

@@ -11,10 +11,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import models
-import tabulate
-from models.analytic.phong import blinn_phong_normal_albedo
-from models.base import BRDF
+from brdf import models
+from brdf import tabulate
+from brdf.models.analytic.phong import blinn_phong_normal_albedo
+from brdf.models.base import BRDF
 
 
 def direction(theta_deg, phi_deg=0.0):

@@ -12,9 +12,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import models
-from models import frame, warps
-from models.base import BRDF
+from brdf import models
+from brdf.models import frame, warps
+from brdf.models.base import BRDF
 
 from chi2 import chi2_test, pole_domain, sidak
 from model_cases import EXEMPT, all_cases, build, direction, registered, viewing_angles

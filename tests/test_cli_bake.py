@@ -10,9 +10,9 @@ import sys
 import numpy as np
 import pytest
 
-import tabulate
-from service.cli import main
-from tabulate import cli
+from brdf import tabulate
+from brdf.service.cli import main
+from brdf.tabulate import cli
 
 SHAPE = "12,10,16"
 
@@ -20,7 +20,7 @@ SHAPE = "12,10,16"
 @pytest.fixture(autouse=True)
 def quick_error_estimate(monkeypatch):
     # the stored bake error is not under test here: estimate it on few pairs
-    monkeypatch.setattr(sys.modules["tabulate.bake"], "DEFAULT_ERROR_PAIRS", 1 << 12)
+    monkeypatch.setattr(sys.modules["brdf.tabulate.tables.bake"], "DEFAULT_ERROR_PAIRS", 1 << 12)
 
 
 @pytest.fixture
@@ -62,7 +62,7 @@ def test_batch_keeps_going_past_bad_sources(tmp_path, materials, capsys):
 
 def test_interrupted_batch_resumes(tmp_path, materials, capsys, monkeypatch):
     out = str(tmp_path / "out")
-    bake_module = sys.modules["tabulate.bake"]
+    bake_module = sys.modules["brdf.tabulate.tables.bake"]
     real = bake_module.bake
     calls = []
 
@@ -78,7 +78,7 @@ def test_interrupted_batch_resumes(tmp_path, materials, capsys, monkeypatch):
     assert _outputs(out) == ["grey.exr"]  # complete outputs only, no temporary files
 
     # interrupted while writing: nothing half-written is left
-    from tabulate import exr
+    from brdf.tabulate.tables import exr
 
     def dies_writing(table, path):
         with open(path, "wb") as f:

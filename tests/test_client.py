@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from brdf_client import APIError, AsyncClient, Client, NotFoundError, TransportError
-from service.testing import free_port, running_server
+from brdf.service.testing import free_port, running_server
 
 TOKEN = "client-token"
 ALBEDO = np.array([0.2, 0.5, 0.9])

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from service import codec
+from brdf.service import codec
 
 
 @pytest.mark.parametrize("n", [0, 1, 5, codec.PARALLEL_ROWS + 3])

@@ -20,8 +20,8 @@ import uvicorn
 from uvicorn.protocols.http.httptools_impl import HttpToolsProtocol
 from uvicorn.server import ServerState
 
-from service import fastpath
-from service.protocol import IMPORT_PATH, BufferedHttpProtocol, inline_queries
+from brdf.service import fastpath
+from brdf.service.protocol import IMPORT_PATH, BufferedHttpProtocol, inline_queries
 
 from fake_transport import Transport, feed
 from query_requests import OCTET, requests, rows, service_app

@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from models import frame
-from models.kernels import directions
+from brdf.models import frame
+from brdf.models.kernels import directions
 
 
 def adversarial(rng, n):
@@ -80,7 +80,7 @@ def test_table_kernels_unit_agrees_with_normalize(rng):
     """The per-query normalisation inside the table's kernels (tabulate.kernels._unit)
     gives frame.normalize's direction to rounding and the same validity, on the same
     adversarial rows (subnormal components once came back NaN and counted as valid)."""
-    from tabulate.kernels import _unit
+    from brdf.tabulate.tables.lookup import _unit
 
     w = np.concatenate([adversarial(rng, 400), [[5e-324, 5e-324, 5e-324], [0.0, 1.0, 5e-324],
                                                 [1e-300, 0.0, 1e-300], [1e300, 1e300, 1e300]]])
@@ -96,7 +96,7 @@ def test_table_kernels_unit_agrees_with_normalize(rng):
 def test_table_kernels_branch_free_unit_is_unit(rng):
     """tabulate.kernels._unit_lane (the select form the vectorised pass uses) gives
     _unit's direction and validity bit for bit, on the same adversarial rows."""
-    from tabulate.kernels import _unit, _unit_lane
+    from brdf.tabulate.tables.lookup import _unit, _unit_lane
 
     w = np.concatenate([adversarial(rng, 400), [[5e-324, 5e-324, 5e-324], [0.0, 1.0, 5e-324],
                                                 [1e-300, 0.0, 1e-300], [1e300, 1e300, 1e300],

@@ -11,8 +11,8 @@ import pytest
 from numpy.polynomial.legendre import leggauss
 from scipy import integrate
 
-import models
-from models import warps
+from brdf import models
+from brdf.models import warps
 
 # ---------------------------------------------------------------------------------------
 # slow scalar references, plain Python math, one (wi, wo) pair at a time
@@ -446,7 +446,7 @@ def test_normalized_phong_albedo_is_ks_at_normal_incidence_and_below_elsewhere(n
 
 @pytest.mark.parametrize("n", [1.0, 8.764, 40.0])
 def test_blinn_phong_albedo_matches_closed_form(n):
-    from models.analytic.phong import blinn_phong_normal_albedo
+    from brdf.models.analytic.phong import blinn_phong_normal_albedo
 
     b = models.from_spec({"model": "blinn-phong", "kd": 0.0, "ks": 1.0, "n": n})
     a0 = quad_albedo(b, 0.0)[0]

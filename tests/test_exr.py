@@ -9,9 +9,9 @@ import numpy as np
 import OpenEXR
 import pytest
 
-import tabulate
-from tabulate import exr
-from tabulate.table import HalfAngleTable
+from brdf import tabulate
+from brdf.tabulate.tables import exr
+from brdf.tabulate.tables.table import HalfAngleTable
 
 
 def _table(shape=(6, 5, 8), channels=3, seed=0, **kw):

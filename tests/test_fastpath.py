@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from service import fastpath
-from service.app import create_app
-from service.settings import Settings
+from brdf.service import fastpath
+from brdf.service.app import create_app
+from brdf.service.settings import Settings
 
 from query_requests import JSON, OCTET, catalog as _catalog, requests as _requests, rows as _rows, service_app
 
@@ -108,7 +108,7 @@ def test_a_client_leaving_mid_body_gets_no_answer_and_breaks_nothing():
 
 
 def test_idle_thread_pools_are_quieted_without_overriding_the_environment(monkeypatch):
-    from service import tuning
+    from brdf.service import tuning
 
     monkeypatch.delenv("OMP_WAIT_POLICY", raising=False)
     monkeypatch.setenv("OPENBLAS_THREAD_TIMEOUT", "12")

@@ -16,7 +16,7 @@ import warnings
 import numpy as np
 import pytest
 
-from models import fresnel as fr
+from brdf.models import fresnel as fr
 
 
 def reflectance_ref(cos_i: float, n: complex) -> float:

@@ -11,10 +11,10 @@ from hypothesis import HealthCheck, settings
 
 schemathesis = pytest.importorskip("schemathesis")
 
-from service.app import create_app  # noqa: E402
-from service.catalog import Catalog  # noqa: E402
-from service.deps import get_catalog  # noqa: E402
-from service.settings import Settings  # noqa: E402
+from brdf.service.app import create_app  # noqa: E402
+from brdf.service.catalog import Catalog  # noqa: E402
+from brdf.service.deps import get_catalog  # noqa: E402
+from brdf.service.settings import Settings  # noqa: E402
 
 pytestmark = pytest.mark.timeout(300)
 

@@ -15,10 +15,10 @@ import numpy as np
 import pytest
 from numba.core.dispatcher import Dispatcher
 
-import models
+from brdf import models
 
-KERNEL_MODULES = ["models.kernels.directions", "models.kernels.microfacet", "models.kernels.special",
-                  "tabulate.kernels", "tabulate.sampling_kernels", "service.codec"]
+KERNEL_MODULES = ["brdf.models.kernels.directions", "brdf.models.kernels.microfacet", "brdf.models.kernels.special",
+                  "brdf.tabulate.tables.lookup", "brdf.tabulate.sampling.kernels", "brdf.service.codec"]
 
 
 def test_every_kernel_entry_point_is_compiled_without_the_gil():
@@ -67,7 +67,7 @@ def _directions(rng, n):
 def test_python_threads_run_while_a_batch_is_evaluated(rng):
     """A large GGX batch (parallel kernels) and the serial path of the direction kernel
     on a long batch: the other thread's longest pause is a small part of each run."""
-    from models.kernels import directions
+    from brdf.models.kernels import directions
 
     brdf = models.from_spec({"model": "microfacet", "distribution": "ggx", "alpha": 0.3, "ior": "Au"})
     wi, wo = _directions(rng, 1 << 21), _directions(rng, 1 << 21)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from models.halfdiff import fold_phi_d, from_halfdiff, half_diff_vectors, to_halfdiff
+from brdf.models.halfdiff import fold_phi_d, from_halfdiff, half_diff_vectors, to_halfdiff
 
 
 def _hemi(rng, n):
@@ -93,7 +93,7 @@ def test_table_kernel_angles_agree_with_to_halfdiff():
     exact one, and the shorter one of the linear lookup) against to_halfdiff, on random
     pairs and on the special ones: h along the normal (phi_h undefined), wi = wo
     (theta_d = 0), grazing, and nearly opposite azimuths."""
-    from tabulate.kernels import _halfdiff
+    from brdf.tabulate.tables.lookup import _halfdiff
 
     rng = np.random.default_rng(12)
     z = rng.uniform(1e-6, 1.0, (2000, 2))

@@ -25,8 +25,8 @@ import functools
 import numpy as np
 import pytest
 
-import models
-from models import frame
+from brdf import models
+from brdf.models import frame
 
 from model_cases import CASES, MEASURED, RECIPROCITY_RTOL, all_cases, build, direction, registered, viewing_angles
 

@@ -10,9 +10,9 @@ import struct
 import numpy as np
 import pytest
 
-import tabulate
-from tabulate import merl
-from tabulate.table import HalfAngleTable
+from brdf import tabulate
+from brdf.tabulate.tables import merl
+from brdf.tabulate.tables.table import HalfAngleTable
 
 from merl_data import SCALES, merl_file
 
@@ -193,7 +193,7 @@ def test_missing_file(tmp_path):
 
 
 def test_table_spec_loads_a_merl_file(chrome):
-    import models
+    from brdf import models
 
     brdf = models.from_spec({"model": "table", "path": chrome, "interpolation": "nearest"})
     assert isinstance(brdf, HalfAngleTable) and brdf.interpolation == "nearest"

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from scipy import integrate, special
 
-from models import microfacet as mf
-from models.base import Sample
-from models.kernels import special as ksp
+from brdf.models import microfacet as mf
+from brdf.models.base import Sample
+from brdf.models.kernels import special as ksp
 
 sys.path.insert(0, str(Path(__file__).parent))
 import chi2  # noqa: E402

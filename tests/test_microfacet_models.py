@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from scipy import integrate
 
-import models
-from models import optics
-from models.kernels import microfacet as kern
+from brdf import models
+from brdf.models import optics
+from brdf.models.kernels import microfacet as kern
 
 CU = dict(eta=[0.27105, 0.67693, 1.31640], k=[3.60920, 2.62480, 2.29210])  # copper, explicit
 
@@ -170,7 +170,7 @@ def test_cook_torrance_eval_matches_reference(ior, params, rng):
 
 def test_cook_torrance_specular_is_normalised_beckmann_over_four(rng):
     """ks D_CT G F / (pi (n.l)(n.v)) == ks D_Beckmann G F / (4 (n.l)(n.v)), D_B normalised."""
-    from models import microfacet as mf
+    from brdf.models import microfacet as mf
     m = 0.25
     b = models.from_spec({"model": "cook-torrance", "ks": 1.0, "ka": 0.0, "rho": 0.0, "m": [m], "weights": [1.0], **CU})
     wi, wo = _pairs(rng)
@@ -340,7 +340,7 @@ def test_kernels_on_random_input(rng):
 
 
 def test_kernel_fresnel_matches_models_fresnel(rng):
-    from models import fresnel as fr
+    from brdf.models import fresnel as fr
     c = np.concatenate([rng.random(300), [0.0, 1.0, 1e-9, 0.5]])
     for eta, k in [(1.5, 0.0), (0.27, 3.6), (0.5, 0.0), (1.0, 0.0), (1.0001, 0.0), (1.5, 100.0), (100.0, 0.0), (2.0, 1e-3)]:
         mode, e, kk, table = kern.fresnel_kernel_data(optics.Fresnel(eta=[eta], k=[k]))

@@ -10,10 +10,12 @@ import onnxruntime as ort
 import pytest
 from fastapi.testclient import TestClient
 
-import models
-from models.halfdiff import fold_phi_d, to_halfdiff
-from tabulate import metrics, nbrdf, onnx_export
-from tabulate.fit import fit, initial_weights
+from brdf import models
+from brdf.models.halfdiff import fold_phi_d, to_halfdiff
+from brdf.tabulate import metrics
+from brdf.tabulate.neural import nbrdf
+from brdf.tabulate.neural import onnx_export
+from brdf.tabulate.neural.fit import fit, initial_weights
 
 LAMBERT = {"model": "lambert", "albedo": [0.2, 0.5, 0.8]}
 TINY = dict(hidden=(8, 8), epochs=4, samples=16384, batch=1024, progress=False, validation_pairs=1 << 14)
@@ -107,7 +109,7 @@ def test_training_is_deterministic_with_a_seed(lambert_fit):
 
 def test_a_short_fit_beats_the_untrained_net(lambert_fit):
     """Against the closed form albedo / pi, on pairs independent of the training pairs."""
-    from tabulate.fit import NetworkBRDF
+    from brdf.tabulate.neural.fit import NetworkBRDF
 
     ref = models.from_spec(LAMBERT)
     untrained = NetworkBRDF(initial_weights(TINY["hidden"], 3, seed=0))
@@ -185,10 +187,10 @@ def test_sampling_through_the_baked_table(lambert_file):
 
 
 def test_service_serves_the_uploaded_file_as_onnxruntime_does(lambert_file, tmp_path):
-    from service.app import create_app
-    from service.catalog import Catalog
-    from service.deps import get_catalog, get_settings
-    from service.settings import Settings
+    from brdf.service.app import create_app
+    from brdf.service.catalog import Catalog
+    from brdf.service.deps import get_catalog, get_settings
+    from brdf.service.settings import Settings
 
     settings = Settings(builtin=False, api_token="t", data_dir=str(tmp_path))
     catalog = Catalog([])
@@ -212,7 +214,7 @@ def test_service_serves_the_uploaded_file_as_onnxruntime_does(lambert_file, tmp_
 
 
 def test_cli_fit_and_info(tmp_path, capsys):
-    from service.cli import main
+    from brdf.service.cli import main
 
     src = tmp_path / "lam.json"
     src.write_text(json.dumps({"id": "lam", "spec": LAMBERT}))
@@ -232,7 +234,7 @@ def test_fit_from_a_table_file_records_its_hash(tmp_path):
     its sha256 (computed here with hashlib)."""
     import hashlib
 
-    import tabulate
+    from brdf import tabulate
 
     path = tmp_path / "small.exr"
     tabulate.bake(LAMBERT, shape=(8, 8, 16), error_pairs=0).save(path)

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from scipy.integrate import simpson
 
-from models import optics
+from brdf.models import optics
 
 METALS = ["Cu", "Au", "Ag", "Al", "Cr", "Fe", "Ni", "Ti", "Pt", "W"]
 DIELECTRICS = ["N-BK7", "SiO2", "H2O", "Al2O3", "C", "TiO2", "Si3N4"]

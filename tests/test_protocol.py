@@ -13,8 +13,8 @@ import time
 import numpy as np
 import pytest
 
-from service.protocol import IMPORT_PATH, BodyChunkProtocol, BufferedHttpProtocol
-from service.testing import running_server
+from brdf.service.protocol import IMPORT_PATH, BodyChunkProtocol, BufferedHttpProtocol
+from brdf.service.testing import running_server
 
 from fake_transport import Transport, feed
 
@@ -127,7 +127,7 @@ def test_a_chunk_is_held_as_received_and_a_second_one_appended():
 def test_uvicorn_loads_the_protocol_by_the_path_the_cli_gives(monkeypatch, tmp_path):
     import uvicorn
 
-    from service import cli
+    from brdf.service import cli
 
     given = {}
     monkeypatch.setattr(uvicorn, "run", lambda *a, **kw: given.update(kw))
@@ -139,7 +139,7 @@ def test_uvicorn_loads_the_protocol_by_the_path_the_cli_gives(monkeypatch, tmp_p
         os.environ.clear()
         os.environ.update(saved)
     assert given["http"] == IMPORT_PATH
-    config = uvicorn.Config("service.app:create_app", factory=True, http=given["http"])
+    config = uvicorn.Config("brdf.service.app:create_app", factory=True, http=given["http"])
     config.load()
     assert config.http_protocol_class is BufferedHttpProtocol
 

@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from models import BRDF
-from models.kernels import directions, results
+from brdf.models import BRDF
+from brdf.models.kernels import directions, results
 
 F32_MAX = float(np.finfo(np.float32).max)
 
@@ -77,8 +77,8 @@ def test_scene_preparation_builds_the_compiled_pass_of_large_answers():
 
     code = """
 import numpy as np, models
-from models.kernels import results
-from service import codec, compute
+from brdf.models.kernels import results
+from brdf.service import codec, compute
 for spec in ({"model": "lambert", "albedo": 0.8}, {"model": "phong", "kd": 0.3, "ks": 0.5, "n": 20},
              {"model": "microfacet", "distribution": "ggx", "alpha": 0.2, "ior": "Au"}):
     b = models.from_spec(spec)

@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-import models
-from service import cli
-from service.app import create_app
-from service.catalog import Catalog, CatalogFileError, builtin_entries, parse_entries, read_document
-from service.settings import Settings
+from brdf import models
+from brdf.service import cli
+from brdf.service.app import create_app
+from brdf.service.catalog import Catalog, CatalogFileError, builtin_entries, parse_entries, read_document
+from brdf.service.settings import Settings
 
 MEASURED = ["alum-bronze", "black-obsidian", "blue-acrylic", "chrome", "gold-metallic-paint", "green-latex",
             "nickel", "pearl-paint", "pink-felt", "red-fabric", "two-layer-gold", "white-diffuse-bball"]

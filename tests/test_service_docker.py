@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from service.testing import free_port, wait_healthy
+from brdf.service.testing import free_port, wait_healthy
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCKERFILE = ROOT / "Dockerfile"

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from service.app import create_app
-from service.catalog import Catalog
-from service.deps import get_catalog, get_settings
-from service.settings import Settings
+from brdf.service.app import create_app
+from brdf.service.catalog import Catalog
+from brdf.service.deps import get_catalog, get_settings
+from brdf.service.settings import Settings
 
 ALBEDO = [0.2, 0.5, 0.9]
 TOKEN = "s3cret"

@@ -8,10 +8,10 @@ import math
 import numpy as np
 import pytest
 
-import models
-import tabulate
-from models.base import BRDF
-from tabulate.table import HalfAngleTable
+from brdf import models
+from brdf import tabulate
+from brdf.models.base import BRDF
+from brdf.tabulate.tables.table import HalfAngleTable
 
 
 def _hemi(rng, n):
@@ -162,7 +162,7 @@ def test_prefetch_compiles_to_a_prefetch_and_reads_nothing():
     import numba
     from numba import njit
 
-    from tabulate.prefetch import prefetch
+    from brdf.tabulate.tables.prefetch import prefetch
 
     @njit(cache=False)
     def touch(a, n):

@@ -7,9 +7,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import models
-import tabulate
-from tabulate import metrics
+from brdf import models
+from brdf import tabulate
+from brdf.tabulate import metrics
 
 CU = {"eta": [0.27, 0.68, 1.22], "k": [3.6, 2.6, 2.3]}
 PAIRS = 1 << 20  # 1,048,576 >= 1e6

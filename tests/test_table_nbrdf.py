@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import models
-from tabulate.nbrdf import MATERIALS, load_weights
+from brdf import models
+from brdf.tabulate.neural.nbrdf import MATERIALS, load_weights
 
 
 def ref_eval(material, theta_h, theta_d, phi_d):

@@ -26,11 +26,12 @@ import os
 import numpy as np
 import pytest
 
-import tabulate
-from models import frame, warps
-from models.halfdiff import to_halfdiff
-from tabulate import metrics, sampling
-from tabulate.nbrdf import MATERIALS
+from brdf import tabulate
+from brdf.models import frame, warps
+from brdf.models.halfdiff import to_halfdiff
+from brdf.tabulate import metrics
+from brdf.tabulate.sampling import sampler as sampling
+from brdf.tabulate.neural.nbrdf import MATERIALS
 
 from chi2 import chi2_test, sidak
 from merl_data import merl_file
@@ -296,7 +297,7 @@ def test_slice_index_table_finds_the_neighbouring_slices(slices):
     """The kernels' slice choice (index table over cos theta_o, then a forward walk)
     against a search written from its definition: s0 the last slice whose cosine is
     >= cos theta_o, t linear in the cosine, the last slice alone beyond it."""
-    from tabulate import sampling_kernels as sk
+    from brdf.tabulate.sampling import kernels as sk
 
     nodes = sampling.slice_angles(slices)
     SN, SG = sampling.slice_table(nodes)

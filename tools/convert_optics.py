@@ -1,4 +1,4 @@
-"""Convert reference optical data into the package data read by :mod:`models.optics`.
+"""Convert reference optical data into the package data read by :mod:`brdf.models.optics`.
 
 Developer tool, never used at run time::
 
@@ -7,9 +7,9 @@ Developer tool, never used at run time::
 reads ``SHARED/data/ior`` (refractiveindex.info database, YAML) and ``SHARED/data/cie``
 (CIE colour-matching functions and D65) and writes
 
-* ``models/data/ior/<material>.csv`` -- ``wavelength_nm,n,k``, one file per material, with
+* ``brdf/models/data/ior/<material>.csv`` -- ``wavelength_nm,n,k``, one file per material, with
   ``# key: value`` header lines (material, aliases, kind, source file, reference, licence);
-* ``models/data/cie/cie1931_2deg_cmf.csv`` and ``models/data/cie/cie_d65_spd.csv``.
+* ``brdf/models/data/cie/cie1931_2deg_cmf.csv`` and ``brdf/models/data/cie/cie_d65_spd.csv``.
 
 Tabulated sets are copied as published (wavelengths converted from um to nm), trimmed to
 the samples that cover 300-1000 nm (one bracketing sample kept on each side). Dispersion
@@ -36,8 +36,8 @@ except ImportError:  # pragma: no cover - developer tool
     sys.exit("convert_optics.py needs PyYAML: pip install pyyaml")
 
 REPO = Path(__file__).resolve().parent.parent
-OUT_IOR = REPO / "models" / "data" / "ior"
-OUT_CIE = REPO / "models" / "data" / "cie"
+OUT_IOR = REPO / "brdf" / "models" / "data" / "ior"
+OUT_CIE = REPO / "brdf" / "models" / "data" / "cie"
 
 #: wavelength span kept in the package data (nm)
 KEEP = (300.0, 1000.0)
@@ -208,7 +208,7 @@ def main(argv=None) -> int:
     for name, aliases, kind, rel in MATERIALS:
         info = write_material(name, aliases, kind, rel, shared)
         print(f"{info['file']:12s} {info['rows']:4d} rows  {info['range'][0]:g}-{info['range'][1]:g} nm")
-    # models/data/ior/LICENSE-CC0.txt holds the database's notice and the CC0 1.0 legal code
+    # brdf/models/data/ior/LICENSE-CC0.txt holds the database's notice and the CC0 1.0 legal code
     notice = (shared / "data" / "ior" / "LICENSE-CC0.txt").read_text(encoding="utf-8").strip()
     ours = OUT_IOR / "LICENSE-CC0.txt"
     if not ours.exists() or notice not in ours.read_text(encoding="utf-8"):

@@ -1,0 +1,9 @@
+"""brdf: measured-BRDF tabulation and importance sampling.
+
+The layers, importing only to the right: :mod:`brdf.service` (the HTTP service) ->
+:mod:`brdf.tabulate` (tables, formats, sampling, neural fits, the command line) ->
+:mod:`brdf.models` (the one BRDF interface, its math and the analytic models).
+
+>>> from brdf import models
+>>> brdf = models.from_spec({"model": "microfacet", "distribution": "ggx", "alpha": 0.2})
+"""

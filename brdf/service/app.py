@@ -1,0 +1,156 @@
+"""App factory: ``create_app(settings)`` builds the FastAPI application.
+
+Layout follows FastAPI's "Bigger Applications": one router per area (``service.routers``),
+shared state (settings, catalog, metrics) reached through ``Depends`` (``service.deps``),
+errors mapped to 4xx answers in one place (``service.errors``).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import shutil
+import threading
+from contextlib import asynccontextmanager
+from pathlib import Path
+
+import anyio.to_thread
+from fastapi import FastAPI
+
+from . import errors, tuning, uploads
+from .catalog import Catalog, CatalogFileError, read_document
+from .fastpath import InlineQueries, QueryFastPath
+from .metrics import Metrics, MetricsMiddleware
+from .routers import health, materials, models, queries, scenes, tables
+from .routers.scenes import scene_wavelengths
+from .schemas import SceneRequest
+from .settings import Settings
+
+log = logging.getLogger("brdf.service")
+#: what each process logs (with its pid) once it answers queries (``/readyz`` 200)
+READY_LOG = "ready: process"
+
+DESCRIPTION = """Evaluate, sample and tabulate BRDFs in batches.
+
+* Local shading frame: normal +z, tangent +x; `wi` towards the light, `wo` towards the
+  viewer, both pointing away from the surface; `eval` is f_r in 1/sr without the cosine
+  (`?cosine=true` multiplies by cos theta_i).
+* Query bodies are JSON or `application/octet-stream` little-endian float32 rows
+  (eval/pdf: `wi.xyz, wo.xyz`; sample: `wo.xyz, u0, u1, u2`); binary answers carry
+  `X-Count` and `X-Channels`.
+* Directions below the horizon, of zero length, or with a NaN/Inf component are invalid:
+  f = 0 and pdf = 0, and a sample from them has pdf 0 and weight 0. Nothing answers NaN.
+* Errors are 4xx with `{"detail": ...}`; writes need `Authorization: Bearer <token>`.
+"""
+
+
+def load_scene(path) -> SceneRequest:
+    """Read and check a scene file (JSON or TOML, the body of ``POST /v1/scenes``)."""
+    from pydantic import ValidationError
+
+    try:
+        return SceneRequest.model_validate(read_document(path))
+    except ValidationError as e:
+        raise CatalogFileError(f"{path}: not a valid scene: {errors.validation_detail(e)}") from None
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    """The service for ``settings`` (default: read from the ``BRDF_*`` environment).
+
+    Catalog and scene files are read and checked here, so a bad file fails at start-up;
+    the scene itself is prepared in the background (``/readyz`` answers 503 until done).
+    """
+    settings = settings or Settings()
+    catalog = Catalog.from_settings(settings)
+    scene = load_scene(settings.scene) if settings.scene else None
+    if scene is not None:
+        unknown = [m for m in scene.materials if m not in catalog]
+        if unknown:
+            raise CatalogFileError(f"{settings.scene}: unknown materials {unknown}")
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI):
+        # the pool run_in_threadpool draws from: bounded, so memory stays bounded under load
+        anyio.to_thread.current_default_thread_limiter().total_tokens = settings.threads
+        tuning.keep_freed_memory()  # per-request arrays reuse their pages (service.tuning)
+        if scene is None:
+            _ready(app)
+        else:
+            threading.Thread(target=_prepare_startup_scene, args=(app, scene), daemon=True,
+                             name="brdf-scene").start()
+        try:
+            yield
+        finally:
+            app.state.data_dir.remove_scratch()
+
+    app = _ServiceApp(title="BRDF service", version="1",
+                  description=DESCRIPTION,
+                  lifespan=lifespan)
+    app.state.settings = settings
+    app.state.catalog = catalog
+    app.state.metrics = Metrics()
+    app.state.ready = threading.Event()
+    app.state.startup_error = None
+    app.state.scene_report = None
+    app.state.data_dir = _DataDir(settings)
+    errors.install(app)
+    app.add_middleware(MetricsMiddleware, metrics=app.state.metrics)
+    for module in (health, models, materials, queries, tables, scenes):
+        app.include_router(module.router)
+    return app
+
+
+class _ServiceApp(FastAPI):
+    """FastAPI with the query fast path (:mod:`brdf.service.fastpath`) in front of its stack
+    (``fast_path = False`` before the first request leaves it out: the tests compare both)."""
+
+    fast_path = True
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        #: small queries of warm materials, answered inline (the fast path and service.protocol)
+        self.inline_queries = InlineQueries(self)
+
+    def build_middleware_stack(self):
+        stack = super().build_middleware_stack()
+        return QueryFastPath(stack, self) if self.fast_path else stack
+
+
+def _ready(app: FastAPI) -> None:
+    """Mark this process ready (``/readyz``) and say so in the log (one line per worker)."""
+    app.state.ready.set()
+    log.info("%s %d", READY_LOG, os.getpid())
+
+
+def _prepare_startup_scene(app: FastAPI, scene: SceneRequest) -> None:
+    try:
+        report = app.state.catalog.prepare_scene(scene.materials, scene.needs, scene_wavelengths(scene))
+        app.state.scene_report = report
+        log.info("scene prepared: %d materials in %.2f s", len(report["materials"]), report["seconds"])
+        _ready(app)
+    except Exception as e:  # reported by /readyz
+        log.exception("start-up scene failed")
+        app.state.startup_error = str(e)
+
+
+class _DataDir:
+    """The folder for uploads: ``BRDF_DATA_DIR``, or a scratch folder made on first use
+    and removed at shutdown."""
+
+    def __init__(self, settings: Settings):
+        self.configured = Path(settings.data_dir) if settings.data_dir else None
+        self.scratch: Path | None = None
+        self._lock = threading.Lock()
+
+    def __call__(self) -> Path:
+        if self.configured is not None:
+            return self.configured
+        with self._lock:
+            if self.scratch is None:
+                self.scratch = uploads.default_data_dir()
+            return self.scratch
+
+    def remove_scratch(self) -> None:
+        if self.scratch is not None:
+            shutil.rmtree(self.scratch, ignore_errors=True)
+            self.scratch = None

@@ -1,0 +1,99 @@
+"""Console entry point ``brdf``: the tabulate commands plus ``serve``.
+
+``brdf serve [--host H] [--port P] [--catalog FILE] [--scene FILE] [--workers N]``: flags
+override the ``BRDF_*`` environment (see :mod:`brdf.service.settings`); the settings are passed
+to every worker process through that environment.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import sys
+import tempfile
+
+from brdf.tabulate import cli as table_cli
+
+
+def _serve(args) -> int:
+    import uvicorn
+    from pydantic import ValidationError
+
+    from .accept import LOOP_PATH
+    from .app import create_app
+    from .catalog import CatalogFileError
+    from .protocol import IMPORT_PATH
+    from .settings import Settings
+
+    overrides = {k: v for k, v in (("host", args.host), ("port", args.port), ("catalog", args.catalog),
+                                   ("scene", args.scene), ("workers", args.workers)) if v is not None}
+    if args.no_builtin:
+        overrides["builtin"] = False
+    scratch = None
+    try:
+        settings = Settings(**overrides)
+        if settings.workers > 1 and not settings.data_dir:
+            # workers share created materials and uploads through one folder (removed at exit)
+            scratch = tempfile.mkdtemp(prefix="brdf-data-")
+            settings = settings.model_copy(update={"data_dir": scratch})
+        create_app(settings)  # check the catalog and scene files before starting workers
+    except ValidationError as e:
+        raise table_cli.UsageError("; ".join(f"{'.'.join(map(str, x['loc']))}: {x['msg']}" for x in e.errors()))
+    except CatalogFileError as e:
+        raise table_cli.UsageError(str(e))
+    os.environ.update(settings.env())
+    try:
+        uvicorn.run("brdf.service.app:create_app", factory=True, host=settings.host, port=settings.port,
+                    workers=settings.workers, log_level=settings.log_level, access_log=False, http=IMPORT_PATH,
+                    loop=LOOP_PATH if settings.workers > 1 else "auto", log_config=log_config(settings.log_level))
+    finally:
+        if scratch is not None:
+            shutil.rmtree(scratch, ignore_errors=True)
+    return 0
+
+
+def log_config(level: str = "info") -> dict:
+    """uvicorn's logging configuration with the service's own logger (``service``) beside
+    uvicorn's: the same handler, at the server's log level."""
+    import copy
+
+    from uvicorn.config import LOGGING_CONFIG
+
+    config = copy.deepcopy(LOGGING_CONFIG)
+    config["loggers"]["brdf.service"] = {"handlers": ["default"], "level": level.upper(), "propagate": False}
+    return config
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="brdf", description="BRDF tabulation and sampling service")
+    sub = parser.add_subparsers(dest="command", required=True)
+    table_cli.add_commands(sub)
+    serve = sub.add_parser("serve", help="run the HTTP service",
+                           description="Run the HTTP service. Unset flags come from BRDF_* variables.")
+    serve.add_argument("--host", help="address to listen on (BRDF_HOST, default 127.0.0.1)")
+    serve.add_argument("--port", type=int, help="port (BRDF_PORT, default 8000)")
+    serve.add_argument("--catalog", metavar="FILE",
+                       help="catalog file (JSON or TOML) extending the built-in one; an entry with a "
+                            "built-in id replaces it (BRDF_CATALOG)")
+    serve.add_argument("--no-builtin", action="store_true",
+                       help="leave out the built-in catalog, so --catalog replaces it (BRDF_BUILTIN=false)")
+    serve.add_argument("--scene", metavar="FILE",
+                       help="scene file (JSON or TOML, as POST /v1/scenes) prepared at start-up (BRDF_SCENE)")
+    serve.add_argument("--workers", type=int, help="worker processes (BRDF_WORKERS, default 1)")
+    serve.set_defaults(func=_serve)
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except table_cli.UsageError as e:
+        print(f"brdf: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,87 @@
+"""The work behind the query routes, run in a worker thread (never on the event loop).
+
+Each function takes a built BRDF and plain arrays and calls only the public BRDF
+interface (``eval`` / ``pdf`` / ``sample``), so every representation -- analytic, table,
+neural -- is served the same way.
+"""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from brdf.models import frame
+from brdf.models.kernels import results
+
+from . import codec
+
+#: table export formats: name -> file suffix understood by ``HalfAngleTable.save``
+TABLE_FORMATS = {"exr": ".exr", "merl": ".binary"}
+#: largest table (cells) the table route will bake on request
+MAX_TABLE_CELLS = 90 * 90 * 180 * 4
+
+
+def eval_pairs(brdf, wi, wo, cosine: bool = False) -> np.ndarray:
+    """f(wi, wo), (N, C); times cos theta_i when ``cosine``."""
+    f = brdf.eval(wi, wo)
+    if cosine:
+        f = f * frame.cos_theta_clamped(wi)[:, None]
+    return f
+
+
+def uniforms(seed: int, count: int) -> np.ndarray:
+    """``count`` uniform triples in [0, 1) from a seeded generator (PCG64)."""
+    return np.random.default_rng(seed).random((count, 3))
+
+
+def prepare(brdf, needs) -> float:
+    """Build what the operations in ``needs`` use; returns the seconds it took.
+
+    A representation with lazily built structures (e.g. a table's sampling
+    distribution) may define ``prepare(needs)``; otherwise one tiny query per operation
+    triggers any lazy work.
+    """
+    t0 = time.perf_counter()
+    hook = getattr(brdf, "prepare", None)
+    if callable(hook):
+        hook(tuple(needs))
+    else:
+        w = np.array([[0.0, 0.0, 1.0]])
+        if "eval" in needs:
+            brdf.eval(w, w)
+        if "pdf" in needs:
+            brdf.pdf(w, w)
+        if "sample" in needs:
+            brdf.sample(w, np.full((1, 3), 0.5))
+    # the binary transport's float32 rows take compiled variants of their own, and the
+    # answers of larger batches the compiled result pass: build them too
+    rows = np.tile(np.array([0, 0, 1, 0, 0, 1], dtype="<f4"), results.NUMPY_ROWS)
+    wi, wo = codec.pair_views(rows.tobytes())
+    if "eval" in needs:
+        brdf.eval(wi, wo)
+        brdf.eval_float32(wi, wo)
+        brdf.eval_float32(wi, wo, cosine=True)
+    if "pdf" in needs:
+        brdf.pdf(wi, wo)
+    codec.encode_rows(np.zeros((1, 1)))  # and the small answers' packing
+    return time.perf_counter() - t0
+
+
+def export_table(brdf, fmt: str, shape: tuple[int, int, int] | None) -> bytes:
+    """The BRDF as a half-angle table file (baked unless it already is one of that shape)."""
+    from brdf import tabulate  # the table layer is only needed here
+
+    if fmt not in TABLE_FORMATS:
+        raise ValueError(f"format: {fmt!r} is not one of {sorted(TABLE_FORMATS)}")
+    if shape is not None and int(np.prod(shape)) > MAX_TABLE_CELLS:
+        raise ValueError(f"shape: {list(shape)} has more than {MAX_TABLE_CELLS} cells")
+    table = brdf
+    if not hasattr(brdf, "save") or (shape is not None and tuple(getattr(brdf, "shape", ())[:3]) != tuple(shape)):
+        table = tabulate.bake(brdf, shape=shape) if shape is not None else tabulate.bake(brdf)
+    with tempfile.TemporaryDirectory(prefix="brdf-table-") as tmp:
+        path = Path(tmp) / f"table{TABLE_FORMATS[fmt]}"
+        table.save(str(path))
+        return path.read_bytes()
