@@ -1,4 +1,4 @@
-"""Query requests for the service's answer paths, every kind of success and error:
+"""Query requests to the service's query routes, every kind of success and error:
 (material, operation, query string, body, headers) against the materials of
 :func:`catalog` (ids ``white`` and ``ggx``; other ids are unknown or invalid)."""
 
@@ -24,13 +24,12 @@ def catalog() -> Catalog:
     ])
 
 
-def service_app(fast: bool = True, max_batch: int = 64):
+def service_app(max_batch: int = 64):
     """The service over :func:`catalog` with small limits (``max_batch`` rows, 10 KB of
-    JSON); ``fast``: with the query fast path (and the protocol's direct answers)."""
+    JSON)."""
     settings = Settings(builtin=False, max_batch=max_batch, max_json_mb=0.01)
     cat = catalog()
     app = create_app(Settings(builtin=False))
-    app.fast_path = fast
     app.dependency_overrides[get_settings] = lambda: settings
     app.dependency_overrides[get_catalog] = lambda: cat
     app.state.catalog = cat
@@ -50,7 +49,7 @@ def requests() -> list:
     uni = np.concatenate([rows(rng, 9)[:, :3], rng.random((9, 3)).astype("<f4")], axis=1)
     reqs = []
     for mat in ("white", "ggx", "nope", "bad id!", "x" * 65):
-        for op in ("eval", "pdf"):
+        for op in ("eval", "pdf", "eval_pdf"):
             reqs += [(mat, op, "", rows(rng, 7).tobytes(), OCTET),
                      (mat, op, "", json.dumps(one).encode(), JSON)]
         reqs += [(mat, "sample", "", uni.tobytes(), OCTET),
@@ -62,6 +61,8 @@ def requests() -> list:
         ("ggx", "eval", "cosine=1&cosine=0", json.dumps(one).encode(), JSON),
         ("ggx", "eval", "other=1", json.dumps(one).encode(), JSON),
         ("ggx", "pdf", "cosine=true", json.dumps(one).encode(), JSON),
+        ("ggx", "eval_pdf", "cosine=true", rows(rng, 5).tobytes(), OCTET),
+        ("ggx", "eval_pdf", "cosine=yes", json.dumps(one).encode(), JSON),
         ("ggx", "eval", "", b"\x00" * 25, OCTET),                       # not whole rows
         ("ggx", "eval", "", rows(rng, 65).tobytes(), OCTET),           # over max_batch
         ("ggx", "eval", "", b"{", JSON),                                # JSON syntax

@@ -8,7 +8,7 @@ import pytest
 from brdf.service import codec
 
 
-@pytest.mark.parametrize("n", [0, 1, 5, codec.PARALLEL_ROWS + 3])
+@pytest.mark.parametrize("n", [0, 1, 5, 5000])
 def test_decode_pairs_is_the_float32_rows_split_and_widened(n, rng):
     raw = (rng.normal(size=(n, 6)) * 10.0 ** rng.integers(-30, 30, (n, 1))).astype("<f4")
     raw[::7, 1] = np.nan
@@ -35,11 +35,11 @@ def test_encode_rows_packs_columns_side_by_side_and_clips_to_float32():
     assert codec.encode_rows(np.zeros((0, 3))) == b""
 
 
-@pytest.mark.parametrize("n", [7, codec.PARALLEL_ROWS + 3])
+@pytest.mark.parametrize("n", [0, 1, 7, 5000])
 def test_encode_rows_is_the_float32_cast_of_the_clipped_columns(n, rng):
-    """Against numpy's cast of each column, clipped in float64 first: the serial and the
-    parallel packing alike, values around and beyond the float32 range included, strided
-    and float32 columns too."""
+    """Against numpy's cast of the columns put side by side, clipped in float64 first:
+    values around and beyond the float32 range included, strided, float32 and broadcast
+    columns too."""
     big = float(np.finfo(np.float32).max)
     wi = rng.normal(size=(n, 6))[:, ::2]
     pdf = rng.normal(size=n) * 10.0 ** rng.integers(-50, 300, n)
@@ -49,16 +49,9 @@ def test_encode_rows_is_the_float32_cast_of_the_clipped_columns(n, rng):
     w[::7] = -np.inf
     pdf[::3] = 0.0
     extra = rng.normal(size=n).astype(np.float32)
-    got = np.frombuffer(codec.encode_rows(wi, pdf, w, extra), "<f4").reshape(n, 7)
-    want = np.concatenate([wi, pdf[:, None], w, extra[:, None]], axis=1)
+    row = np.broadcast_to(np.array([[1e39, 0.25]]), (n, 2))  # a constant lobe's one row, read in place
+    got = np.frombuffer(codec.encode_rows(wi, pdf, w, extra, row), "<f4").reshape(n, 9)
+    want = np.concatenate([wi, pdf[:, None], w, extra[:, None], row], axis=1)
     want = np.clip(want, -big, big).astype("<f4")
     np.testing.assert_array_equal(got, want)
     assert np.all(np.isfinite(got))
-
-
-def test_row_bytes_are_the_little_endian_float32_rows():
-    rows = np.arange(12, dtype=np.float32).reshape(4, 3)
-    assert bytes(codec.row_bytes(rows)) == rows.astype("<f4").tobytes()
-    assert bytes(codec.row_bytes(rows[:, ::-1])) == np.ascontiguousarray(rows[:, ::-1]).tobytes()  # strided: copied
-    assert bytes(codec.row_bytes(rows.astype(">f4"))) == rows.tobytes()  # big-endian: converted
-    assert codec.row_bytes(rows[:0]).nbytes == 0

@@ -18,7 +18,7 @@ from numba.core.dispatcher import Dispatcher
 from brdf import models
 
 KERNEL_MODULES = ["brdf.models.kernels.directions", "brdf.models.kernels.microfacet", "brdf.models.kernels.special",
-                  "brdf.tabulate.tables.lookup", "brdf.tabulate.sampling.kernels", "brdf.service.codec"]
+                  "brdf.tabulate.tables.lookup", "brdf.tabulate.sampling.kernels"]
 
 
 def test_every_kernel_entry_point_is_compiled_without_the_gil():

@@ -14,6 +14,7 @@ from brdf.service.app import create_app
 from brdf.service.catalog import Catalog
 from brdf.service.deps import get_catalog, get_settings
 from brdf.service.settings import Settings
+from brdf.service.testing import metric_values
 
 ALBEDO = [0.2, 0.5, 0.9]
 TOKEN = "s3cret"
@@ -68,11 +69,13 @@ def test_health_ready_and_metrics_count_requests(client):
     assert client.get("/healthz").json() == {"status": "ok"}
     assert client.get("/readyz").json()["status"] == "ready"
     client.post("/v1/materials/white/eval", json={"wi": [[0, 0, 1]] * 5, "wo": [[0, 0, 1]] * 5})
-    text = client.get("/metrics").text
-    assert 'brdf_http_requests_total{route="/v1/materials/{material_id}/eval",method="POST",status="200"} 1' in text
-    assert 'brdf_queries_total{op="eval"} 5' in text
-    assert "brdf_materials_loaded 1" in text
-    assert 'brdf_http_request_duration_seconds_count{route="/healthz"} 1' in text
+    got = metric_values(client.get("/metrics").text)
+    eval_route = (("method", "POST"), ("route", "/v1/materials/{material_id}/eval"), ("status", "200"))
+    assert got[("brdf_http_requests_total", eval_route)] == 1
+    assert got[("brdf_queries_total", (("op", "eval"),))] == 5
+    assert got[("brdf_materials_loaded", ())] == 1
+    assert got[("brdf_materials", ())] == 3
+    assert got[("brdf_http_request_duration_seconds_count", (("route", "/healthz"),))] == 1
 
 
 def test_models_lists_registry_with_parameter_schemas(client):
@@ -388,7 +391,7 @@ def test_lru_budget_evicts_least_recently_used():
     catalog.brdf("white")  # most recent now
     catalog.brdf("grey")   # over budget: "rgb" goes
     loaded = {m["id"] for m in catalog.list() if m["loaded"]}
-    assert loaded == {"white", "grey"} and catalog.evictions == 1
+    assert loaded == {"white", "grey"} and catalog.cache.evictions == 1
     np.testing.assert_allclose(catalog.brdf("rgb").eval([0, 0, 1], [0, 0, 1]), [np.array(ALBEDO) / np.pi])
 
 

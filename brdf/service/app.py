@@ -19,7 +19,6 @@ from fastapi import FastAPI
 
 from . import errors, tuning, uploads
 from .catalog import Catalog, CatalogFileError, read_document
-from .fastpath import InlineQueries, QueryFastPath
 from .metrics import Metrics, MetricsMiddleware
 from .routers import health, materials, models, queries, scenes, tables
 from .routers.scenes import scene_wavelengths
@@ -83,12 +82,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         finally:
             app.state.data_dir.remove_scratch()
 
-    app = _ServiceApp(title="BRDF service", version="1",
-                  description=DESCRIPTION,
-                  lifespan=lifespan)
+    app = FastAPI(title="BRDF service", version="1", description=DESCRIPTION, lifespan=lifespan)
     app.state.settings = settings
     app.state.catalog = catalog
     app.state.metrics = Metrics()
+    catalog.cache.on_change = app.state.metrics.cache_changed
     app.state.ready = threading.Event()
     app.state.startup_error = None
     app.state.scene_report = None
@@ -98,22 +96,6 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     for module in (health, models, materials, queries, tables, scenes):
         app.include_router(module.router)
     return app
-
-
-class _ServiceApp(FastAPI):
-    """FastAPI with the query fast path (:mod:`brdf.service.fastpath`) in front of its stack
-    (``fast_path = False`` before the first request leaves it out: the tests compare both)."""
-
-    fast_path = True
-
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        #: small queries of warm materials, answered inline (the fast path and service.protocol)
-        self.inline_queries = InlineQueries(self)
-
-    def build_middleware_stack(self):
-        stack = super().build_middleware_stack()
-        return QueryFastPath(stack, self) if self.fast_path else stack
 
 
 def _ready(app: FastAPI) -> None:

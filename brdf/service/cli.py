@@ -3,6 +3,14 @@
 ``brdf serve [--host H] [--port P] [--catalog FILE] [--scene FILE] [--workers N]``: flags
 override the ``BRDF_*`` environment (see :mod:`brdf.service.settings`); the settings are passed
 to every worker process through that environment.
+
+``--workers N`` is uvicorn's documented multi-worker mode: uvicorn binds the socket once,
+starts N worker processes that accept from it, and restarts a worker that dies. Which worker
+takes a new connection is the kernel's choice (whichever wakes first), so a client with a few
+connections may find two of them in one worker; spreading load evenly over machines or
+processes is the load balancer's job. The workers share created materials and uploads through
+one data folder and their metrics through prometheus_client's multiprocess folder, both
+private to the server start unless configured, and removed at exit.
 """
 
 from __future__ import annotations
@@ -17,19 +25,24 @@ from brdf.tabulate import cli as table_cli
 
 
 def _serve(args) -> int:
-    import uvicorn
-    from pydantic import ValidationError
-
-    from .accept import LOOP_PATH
-    from .app import create_app
-    from .catalog import CatalogFileError
-    from .protocol import IMPORT_PATH
-    from .settings import Settings
+    from . import metrics
 
     overrides = {k: v for k, v in (("host", args.host), ("port", args.port), ("catalog", args.catalog),
                                    ("scene", args.scene), ("workers", args.workers)) if v is not None}
     if args.no_builtin:
         overrides["builtin"] = False
+    with metrics.multiprocess_folder():  # before the app (and prometheus_client) loads
+        return _run(overrides)
+
+
+def _run(overrides: dict) -> int:
+    import uvicorn
+    from pydantic import ValidationError
+
+    from .app import create_app
+    from .catalog import CatalogFileError
+    from .settings import Settings
+
     scratch = None
     try:
         settings = Settings(**overrides)
@@ -44,9 +57,10 @@ def _serve(args) -> int:
         raise table_cli.UsageError(str(e))
     os.environ.update(settings.env())
     try:
+        # uvicorn's own worker processes share its listening socket (see the module docstring)
         uvicorn.run("brdf.service.app:create_app", factory=True, host=settings.host, port=settings.port,
-                    workers=settings.workers, log_level=settings.log_level, access_log=False, http=IMPORT_PATH,
-                    loop=LOOP_PATH if settings.workers > 1 else "auto", log_config=log_config(settings.log_level))
+                    workers=settings.workers, log_level=settings.log_level, access_log=False,
+                    log_config=log_config(settings.log_level))
     finally:
         if scratch is not None:
             shutil.rmtree(scratch, ignore_errors=True)

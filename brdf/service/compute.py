@@ -1,8 +1,8 @@
 """The work behind the query routes, run in a worker thread (never on the event loop).
 
 Each function takes a built BRDF and plain arrays and calls only the public BRDF
-interface (``eval`` / ``pdf`` / ``sample``), so every representation -- analytic, table,
-neural -- is served the same way.
+interface (``eval`` / ``pdf`` / ``eval_pdf`` / ``sample``), so every representation --
+analytic, table, neural -- is served the same way.
 """
 
 from __future__ import annotations
@@ -14,7 +14,6 @@ from pathlib import Path
 import numpy as np
 
 from brdf.models import frame
-from brdf.models.kernels import results
 
 from . import codec
 
@@ -22,14 +21,25 @@ from . import codec
 TABLE_FORMATS = {"exr": ".exr", "merl": ".binary"}
 #: largest table (cells) the table route will bake on request
 MAX_TABLE_CELLS = 90 * 90 * 180 * 4
+#: rows of the warm-up queries of :func:`prepare`: above the models' thresholds for running
+#: their kernels in parallel, so that a large first query compiles nothing more
+WARM_ROWS = 4096
 
 
 def eval_pairs(brdf, wi, wo, cosine: bool = False) -> np.ndarray:
-    """f(wi, wo), (N, C); times cos theta_i when ``cosine``."""
+    """f(wi, wo), (N, C); times cos theta_i (of the unit wi) when ``cosine``."""
     f = brdf.eval(wi, wo)
-    if cosine:
-        f = f * frame.cos_theta_clamped(wi)[:, None]
-    return f
+    return _times_cosine(f, wi) if cosine else f
+
+
+def eval_pdf_pairs(brdf, wi, wo, cosine: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """(f, pdf) of :meth:`brdf.models.base.BRDF.eval_pdf`; f times cos theta_i when ``cosine``."""
+    f, p = brdf.eval_pdf(wi, wo)
+    return (_times_cosine(f, wi) if cosine else f), p
+
+
+def _times_cosine(f: np.ndarray, wi) -> np.ndarray:
+    return f * frame.cos_theta_clamped(wi)[:, None]  # a one-row wi broadcasts
 
 
 def uniforms(seed: int, count: int) -> np.ndarray:
@@ -56,17 +66,19 @@ def prepare(brdf, needs) -> float:
             brdf.pdf(w, w)
         if "sample" in needs:
             brdf.sample(w, np.full((1, 3), 0.5))
-    # the binary transport's float32 rows take compiled variants of their own, and the
-    # answers of larger batches the compiled result pass: build them too
-    rows = np.tile(np.array([0, 0, 1, 0, 0, 1], dtype="<f4"), results.NUMPY_ROWS)
-    wi, wo = codec.pair_views(rows.tobytes())
-    if "eval" in needs:
-        brdf.eval(wi, wo)
-        brdf.eval_float32(wi, wo)
-        brdf.eval_float32(wi, wo, cosine=True)
-    if "pdf" in needs:
-        brdf.pdf(wi, wo)
-    codec.encode_rows(np.zeros((1, 1)))  # and the small answers' packing
+    # binary queries hand the models float32 views of their body (a single row of which is
+    # contiguous, more are not), which take compiled variants of their own, and large
+    # batches the parallel ones: build them too
+    for n in (1, WARM_ROWS):
+        rows = np.tile(np.array([0, 0, 1, 0, 0, 1], dtype="<f4"), n)
+        wi, wo = codec.pair_views(rows.tobytes())
+        if "eval" in needs:
+            eval_pairs(brdf, wi, wo, cosine=True)
+            eval_pdf_pairs(brdf, wi, wo)
+        if "pdf" in needs:
+            brdf.pdf(wi, wo)
+        if "sample" in needs:
+            brdf.sample(*codec.decode_pairs(np.tile(np.float32([0, 0, 1, 0.5, 0.5, 0.5]), n).tobytes()))
     return time.perf_counter() - t0
 
 

@@ -3,6 +3,7 @@
 * ``ValueError`` from the model layer (bad spec, bad shapes) -> 422 with its message;
 * malformed binary bodies and JSON syntax -> 400; batches or bodies over a limit -> 413;
 * a Content-Type that is neither JSON nor binary rows -> 415;
+* a client gone before its whole body arrived -> 400 (nobody reads it; nothing is logged);
 * unknown material -> 404; an id already taken, or deleting a catalog material -> 409;
 * anything else -> 500 with a generic message (the traceback goes to the log only).
 """
@@ -16,6 +17,7 @@ from fastapi import FastAPI, Request
 from fastapi.encoders import jsonable_encoder
 from fastapi.responses import JSONResponse
 from pydantic import ValidationError
+from starlette.requests import ClientDisconnect
 
 from .catalog import CatalogFileError, Conflict, MaterialNotFound
 from .codec import BatchTooLarge, CodecError
@@ -35,21 +37,21 @@ def validation_detail(e: ValidationError) -> list:
 
 #: exceptions that are the client's fault and their status, most specific first
 CLIENT_ERRORS = ((MaterialNotFound, 404), (Conflict, 409), (ValidationError, 422),
-                 (json.JSONDecodeError, 400), (CodecError, 400), (UnsupportedMedia, 415),
+                 (json.JSONDecodeError, 400), (CodecError, 400), (ClientDisconnect, 400), (UnsupportedMedia, 415),
                  (CatalogFileError, 422), (BatchTooLarge, 413), (BodyTooLarge, 413), (ValueError, 422))
 
 
 def client_error(e: BaseException) -> tuple[int, object] | None:
-    """(status, detail) of an exception that is the client's fault, None for anything else.
-
-    The handlers :func:`install` registers answer with it, and so does the fast path
-    (:mod:`brdf.service.fastpath`)."""
+    """(status, detail) of an exception that is the client's fault, None for anything else
+    (the handlers :func:`install` registers answer with it)."""
     for kind, status in CLIENT_ERRORS:
         if isinstance(e, kind):
             if isinstance(e, ValidationError):
                 return status, validation_detail(e)
             if isinstance(e, json.JSONDecodeError):
                 return status, f"body is not valid JSON: {e}"
+            if isinstance(e, ClientDisconnect):
+                return status, "the client went away before sending its whole body"
             return status, str(e)
     return None
 

@@ -1,79 +1,102 @@
-"""Prometheus metrics in the text exposition format (version 0.0.4), kept in-process.
+"""Prometheus metrics of the service, summed over its worker processes (prometheus_client).
 
 ``brdf_http_requests_total{route,method,status}``, ``brdf_http_request_duration_seconds``
 (histogram per route), ``brdf_queries_total{op}`` (rows evaluated, sampled, ...),
-``brdf_materials_loaded``, ``brdf_cache_bytes`` and ``brdf_cache_evictions_total``. Each
-worker process keeps its own counts (a scraper sums over replicas).
+``brdf_materials``, ``brdf_materials_loaded``, ``brdf_cache_bytes`` and
+``brdf_cache_evictions_total``.
+
+Workers: ``brdf serve`` runs prometheus_client's multiprocess mode. It makes a private
+folder per server start (:func:`multiprocess_folder`, named by ``PROMETHEUS_MULTIPROC_DIR``,
+which every worker inherits and prometheus_client reads when it loads), each worker writes
+its counts into files there, and ``/metrics``, whichever worker answers it, adds up every
+worker's files; the folder is removed at exit. Loaded materials and cache bytes are summed
+over the live workers (each holds its own cache). Without that variable -- an application
+made in-process, as in the tests -- each :class:`Metrics` counts on its own.
 """
 
 from __future__ import annotations
 
-import threading
+import contextlib
+import os
+import shutil
+import tempfile
 import time
-from collections import defaultdict
 
+MULTIPROC_ENV = "PROMETHEUS_MULTIPROC_DIR"
 BUCKETS = (0.0005, 0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0)
-CONTENT_TYPE = "text/plain; version=0.0.4; charset=utf-8"
 
 
-def _label(value: str) -> str:
-    return str(value).replace("\\", "\\\\").replace("\n", "\\n").replace('"', '\\"')
+@contextlib.contextmanager
+def multiprocess_folder():
+    """Run the block with ``PROMETHEUS_MULTIPROC_DIR`` naming a fresh private folder
+    (removed afterwards, the variable restored); a folder already named there is kept as it
+    is (a process manager of the operator's own). Enter it before prometheus_client is
+    imported in this process, or before the worker processes start."""
+    if os.environ.get(MULTIPROC_ENV):
+        yield os.environ[MULTIPROC_ENV]
+        return
+    folder = tempfile.mkdtemp(prefix="brdf-metrics-")
+    os.environ[MULTIPROC_ENV] = folder
+    try:
+        yield folder
+    finally:
+        os.environ.pop(MULTIPROC_ENV, None)
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 class Metrics:
+    """The service's metrics in a registry of their own (so that every application made in
+    one process counts apart)."""
+
     def __init__(self):
-        self._lock = threading.Lock()
-        self.requests = defaultdict(int)                 # (route, method, status) -> count
-        self.latency = {}                                # route -> [bucket counts..., sum, count]
-        self.queries = defaultdict(int)                  # op -> rows
+        import prometheus_client as prom
+
+        prom.disable_created_metrics()  # no *_created series beside each counter
+        self._prom = prom
+        self.multiprocess = bool(os.environ.get(MULTIPROC_ENV))
+        r = self.registry = prom.CollectorRegistry()
+        self.requests = prom.Counter("brdf_http_requests", "HTTP requests answered.",
+                                     ["route", "method", "status"], registry=r)
+        self.latency = prom.Histogram("brdf_http_request_duration_seconds", "Request latency.", ["route"],
+                                      buckets=BUCKETS, registry=r)
+        self.queries = prom.Counter("brdf_queries", "Rows processed by operation.", ["op"], registry=r)
+        self.materials = prom.Gauge("brdf_materials", "Materials in the catalog.", registry=r,
+                                    multiprocess_mode="livemostrecent")
+        self.loaded = prom.Gauge("brdf_materials_loaded", "Materials built and held in memory (all workers).",
+                                 registry=r, multiprocess_mode="livesum")
+        self.cache_bytes = prom.Gauge("brdf_cache_bytes", "Estimated bytes held by loaded materials (all workers).",
+                                      registry=r, multiprocess_mode="livesum")
+        self.evictions = prom.Counter("brdf_cache_evictions", "Materials evicted to keep the memory budget.",
+                                      registry=r)
 
     def observe(self, route: str, method: str, status: int, seconds: float) -> None:
-        with self._lock:
-            self.requests[(route, method, status)] += 1
-            h = self.latency.get(route)
-            if h is None:
-                h = self.latency[route] = [0] * len(BUCKETS) + [0.0, 0]
-            for i, b in enumerate(BUCKETS):
-                if seconds <= b:
-                    h[i] += 1
-            h[-2] += seconds
-            h[-1] += 1
+        self.requests.labels(route, method, str(status)).inc()
+        self.latency.labels(route).observe(seconds)
 
     def add_queries(self, op: str, rows: int) -> None:
-        with self._lock:
-            self.queries[op] += rows
+        self.queries.labels(op).inc(rows)
 
-    def render(self, catalog=None) -> str:
-        with self._lock:
-            lines = ["# HELP brdf_http_requests_total HTTP requests answered.",
-                     "# TYPE brdf_http_requests_total counter"]
-            for (route, method, status), n in sorted(self.requests.items()):
-                lines.append(f'brdf_http_requests_total{{route="{_label(route)}",method="{method}",'
-                             f'status="{status}"}} {n}')
-            lines += ["# HELP brdf_http_request_duration_seconds Request latency.",
-                      "# TYPE brdf_http_request_duration_seconds histogram"]
-            for route, h in sorted(self.latency.items()):
-                r = _label(route)
-                for b, n in zip(BUCKETS, h):
-                    lines.append(f'brdf_http_request_duration_seconds_bucket{{route="{r}",le="{b}"}} {n}')
-                lines.append(f'brdf_http_request_duration_seconds_bucket{{route="{r}",le="+Inf"}} {h[-1]}')
-                lines.append(f'brdf_http_request_duration_seconds_sum{{route="{r}"}} {h[-2]:.6f}')
-                lines.append(f'brdf_http_request_duration_seconds_count{{route="{r}"}} {h[-1]}')
-            lines += ["# HELP brdf_queries_total Rows processed by operation.",
-                      "# TYPE brdf_queries_total counter"]
-            for op, n in sorted(self.queries.items()):
-                lines.append(f'brdf_queries_total{{op="{op}"}} {n}')
+    def cache_changed(self, loaded: int, nbytes: int, evicted: int = 0) -> None:
+        """What this worker's cache holds now, and how many materials it just evicted
+        (the cache's observer, :attr:`brdf.service.catalog.cache.MemoryCache.on_change`)."""
+        self.loaded.set(loaded)
+        self.cache_bytes.set(nbytes)
+        if evicted:
+            self.evictions.inc(evicted)
+
+    def render(self, catalog=None) -> tuple[bytes, str]:
+        """The text exposition of every worker's counts, and its content type (this worker's
+        catalog gauges read afresh from ``catalog``)."""
         if catalog is not None:
-            lines += ["# HELP brdf_materials Materials in the catalog.", "# TYPE brdf_materials gauge",
-                      f"brdf_materials {len(catalog)}",
-                      "# HELP brdf_materials_loaded Materials built and held in memory.",
-                      "# TYPE brdf_materials_loaded gauge", f"brdf_materials_loaded {catalog.loaded_count()}",
-                      "# HELP brdf_cache_bytes Estimated bytes held by loaded materials.",
-                      "# TYPE brdf_cache_bytes gauge", f"brdf_cache_bytes {catalog.cache_bytes()}",
-                      "# HELP brdf_cache_evictions_total Materials evicted to keep the memory budget.",
-                      "# TYPE brdf_cache_evictions_total counter",
-                      f"brdf_cache_evictions_total {catalog.evictions}"]
-        return "\n".join(lines) + "\n"
+            self.materials.set(len(catalog))
+            self.cache_changed(len(catalog.cache), catalog.cache.nbytes())
+        registry = self.registry
+        if self.multiprocess:
+            from prometheus_client import multiprocess
+
+            registry = self._prom.CollectorRegistry()
+            multiprocess.MultiProcessCollector(registry)
+        return self._prom.generate_latest(registry), self._prom.CONTENT_TYPE_LATEST
 
 
 class MetricsMiddleware:

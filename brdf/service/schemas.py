@@ -54,6 +54,11 @@ class PdfResponse(BaseModel):
     pdf: list[float] = Field(description="solid-angle density (1/sr)")
 
 
+class EvalPdfResponse(BaseModel):
+    value: list[list[float]] = Field(description="f_r (1/sr) per pair and channel, as eval answers it")
+    pdf: list[float] = Field(description="solid-angle density (1/sr) of sample(wo) returning wi, as pdf answers it")
+
+
 class SampleResponse(BaseModel):
     wi: list[list[float]]
     pdf: list[float]

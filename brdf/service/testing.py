@@ -16,7 +16,7 @@ import tempfile
 import time
 import urllib.request
 
-__all__ = ["Running", "free_port", "running_server", "wait_healthy"]
+__all__ = ["Running", "free_port", "metric_values", "running_server", "wait_healthy"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -29,6 +29,15 @@ class Running:
     @property
     def pid(self) -> int:
         return self.process.pid
+
+
+def metric_values(text: str) -> dict:
+    """A Prometheus text exposition (``/metrics``) as ``{(sample name, ((label, value), ...)):
+    value}``, labels sorted, read by prometheus_client's parser."""
+    from prometheus_client.parser import text_string_to_metric_families
+
+    return {(s.name, tuple(sorted(s.labels.items()))): s.value
+            for family in text_string_to_metric_families(text) for s in family.samples}
 
 
 def free_port() -> int:
@@ -58,7 +67,7 @@ def running_server(args=(), env=None, timeout: float = 60.0, ready_path: str = "
                    command=None, port: int | None = None):
     """Run ``brdf serve --host 127.0.0.1 --port P *args``; yield a :class:`Running`; stop it.
 
-    ``command`` replaces the default ``python -m service.cli serve`` (e.g. the installed
+    ``command`` replaces the default ``python -m brdf.service.cli serve`` (e.g. the installed
     ``brdf`` script). With several workers (``--workers N`` or ``BRDF_WORKERS``) it also
     waits until every worker has logged that it is ready, so that connections opened
     next can be spread over all of them. The process is always terminated (killed after

@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 from fastapi import APIRouter, Depends, Request
-from fastapi.responses import JSONResponse, PlainTextResponse
+from starlette.concurrency import run_in_threadpool
+from fastapi.responses import JSONResponse, PlainTextResponse, Response
 
 from ..deps import get_catalog, get_metrics
-from ..metrics import CONTENT_TYPE
 
 router = APIRouter(tags=["health"])
 
@@ -27,6 +27,8 @@ async def readyz(request: Request):
     return {"status": "ready", "materials": len(state.catalog)}
 
 
-@router.get("/metrics", summary="Prometheus text exposition", response_class=PlainTextResponse)
+@router.get("/metrics", summary="Prometheus text exposition, summed over every worker",
+            response_class=PlainTextResponse)
 async def metrics(metrics=Depends(get_metrics), catalog=Depends(get_catalog)):
-    return PlainTextResponse(metrics.render(catalog), media_type=CONTENT_TYPE)
+    text, content_type = await run_in_threadpool(metrics.render, catalog)  # reads every worker's files
+    return Response(text, media_type=content_type)

@@ -1,7 +1,8 @@
-"""eval, pdf and sample over batches, as JSON or binary float32 rows (see service.codec).
+"""eval, pdf, eval_pdf and sample over batches, as JSON or binary float32 rows (see
+:mod:`brdf.service.codec`).
 
-The work is :func:`brdf.service.query.answer`; :mod:`brdf.service.fastpath` answers the common
-requests to these routes before FastAPI's routing, the same way.
+Each route checks the material and the media type, reads the body within its limit and
+runs :func:`brdf.service.query.answer` in the thread pool, off the event loop.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from .. import codec, query
 from ..catalog import Catalog
 from ..deps import get_catalog, get_metrics, get_settings, media_type, read_body
 from ..metrics import Metrics
-from ..schemas import EvalResponse, PairsRequest, PdfResponse, SampleRequest, SampleResponse
+from ..schemas import EvalPdfResponse, EvalResponse, PairsRequest, PdfResponse, SampleRequest, SampleResponse
 from ..settings import Settings
 from ._docs import BAD_INPUT, MEDIA, NOT_FOUND, TOO_LARGE, two_answers, two_transports
 from .materials import MaterialPath
@@ -44,11 +45,11 @@ class _Call:
         def work():
             return query.answer(op, catalog.brdf(self.material_id), kind, body, settings.max_batch, cosine)
 
-        content, rows, headers = await run_in_threadpool(work)
-        self.metrics.add_queries(op, rows)
-        if headers is not None:
-            return Response(content, media_type=codec.MEDIA_TYPE, headers=headers)
-        return Response(content, media_type=query.JSON_MEDIA)
+        done = await run_in_threadpool(work)
+        self.metrics.add_queries(op, done.rows)
+        if done.headers is not None:
+            return Response(done.content, media_type=codec.MEDIA_TYPE, headers=done.headers)
+        return Response(done.content, media_type=query.JSON_MEDIA)
 
 
 async def _call(request: Request, material_id: str = MaterialPath, catalog: Catalog = Depends(get_catalog),
@@ -69,6 +70,16 @@ async def eval_(call: _Call = Depends(_call),
              responses={**two_answers(PdfResponse, "N x 1 float32"), **_ERRORS})
 async def pdf(call: _Call = Depends(_call)) -> Response:
     return await call("pdf")
+
+
+@router.post("/{material_id}/eval_pdf",
+             summary="f_r(wi, wo) and the pdf of sampling wi from wo, per pair (one round trip for MIS)",
+             openapi_extra=two_transports(PairsRequest, _PAIRS_BIN),
+             responses={**two_answers(EvalPdfResponse, "N x (C + 1) float32: f[C] (as eval), pdf"),
+                        **_ERRORS})
+async def eval_pdf(call: _Call = Depends(_call),
+                   cosine: bool = Query(False, description="multiply f by cos theta_i")) -> Response:
+    return await call("eval_pdf", cosine)
 
 
 @router.post("/{material_id}/sample", summary="importance-sample wi for each wo",

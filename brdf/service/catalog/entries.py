@@ -1,0 +1,175 @@
+"""Catalog entries: one material's record, the catalog files they come from, and the checks
+on ids and specs.
+
+Catalog file layout (JSON)::
+
+    {"materials": [{"id": "copper", "spec": {"model": ...}, "description": "..."}, ...]}
+
+or a bare list of such entries; TOML uses ``[[materials]]`` tables with the same keys.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import threading
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from .. import compute
+
+ID_PATTERN = r"^[A-Za-z0-9._-]{1,64}$"
+_ID_RE = re.compile(ID_PATTERN)
+#: origins of materials created over the API (shared through the store, deletable)
+WRITTEN = ("api", "upload")
+
+
+class MaterialNotFound(KeyError):
+    """No material with this id (answered 404)."""
+
+    def __str__(self) -> str:
+        return f"material {self.args[0]!r} not found"
+
+
+class Conflict(Exception):
+    """A write that contradicts the catalog's state (answered 409)."""
+
+
+class MaterialExists(Conflict):
+    """A material with this id exists already."""
+
+
+class MaterialReadOnly(Conflict):
+    """A catalog material (built-in or from the catalog file): not deletable over the API."""
+
+
+class CatalogFileError(ValueError):
+    """A catalog or scene file that cannot be used; the message names the file."""
+
+
+def check_id(material_id) -> str:
+    if not isinstance(material_id, str) or not _ID_RE.match(material_id):
+        raise ValueError(f"id: {material_id!r} does not match {ID_PATTERN}")
+    return material_id
+
+
+def check_request_spec(spec, where: str = "spec") -> None:
+    """Refuse what a spec sent over HTTP may not do: name server files, or ask for a table
+    larger than :data:`brdf.service.compute.MAX_TABLE_CELLS` (``ValueError`` naming the key)."""
+    if isinstance(spec, dict):
+        for key, value in spec.items():
+            if key == "path":
+                raise ValueError(f"{where}.path: file paths are not accepted in a request; upload the file instead")
+            if key == "shape" and isinstance(value, list) and all(isinstance(v, int) for v in value):
+                if int(np.prod(value, dtype=np.float64)) > compute.MAX_TABLE_CELLS:
+                    raise ValueError(f"{where}.shape: {value} has more than {compute.MAX_TABLE_CELLS} cells")
+            check_request_spec(value, f"{where}.{key}")
+    elif isinstance(spec, list):
+        for i, value in enumerate(spec):
+            check_request_spec(value, f"{where}[{i}]")
+
+
+def spec_channels(spec: dict) -> int:
+    """Output channels a spec will have, read from the spec alone (nothing is built)."""
+    while isinstance(spec, dict):
+        if "wavelengths" in spec and isinstance(spec["wavelengths"], list):
+            return len(spec["wavelengths"])
+        spec = spec.get("source")
+    return 3
+
+
+@dataclass
+class Entry:
+    """One material: its spec and, once built, the BRDF and what it costs."""
+
+    id: str
+    spec: dict
+    description: str = ""
+    origin: str = "builtin"
+    #: files owned by this material (uploads), deleted with it
+    files: tuple[Path, ...] = ()
+    #: the spec actually built (differs from ``spec`` when a scene asked for wavelengths)
+    active_spec: dict | None = None
+    brdf: object | None = None
+    nbytes: int = 0
+    load_s: float | None = None
+    stats: dict | None = None
+    tables: dict = field(default_factory=dict)
+    lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
+
+    @property
+    def model(self) -> str:
+        return str(self.spec.get("model", ""))
+
+    @property
+    def channels(self) -> int:
+        if self.brdf is not None:
+            return int(self.brdf.channels)
+        return spec_channels(self.active_spec or self.spec)
+
+    @property
+    def held_bytes(self) -> int:
+        """Memory a loaded material holds: its arrays plus any exported table files cached."""
+        return self.nbytes + sum(len(b) for b in self.tables.values())
+
+    def summary(self) -> dict:
+        return {"id": self.id, "model": self.model, "description": self.description,
+                "channels": self.channels, "loaded": self.brdf is not None}
+
+    def unload(self) -> None:
+        """Drop what was built (rebuilt on the next use)."""
+        self.brdf, self.nbytes, self.stats, self.tables = None, 0, None, {}
+
+
+def parse_entries(data, source: str) -> list[dict]:
+    """Check the ``{"id", "spec", "description"}`` entries of a catalog document."""
+    if isinstance(data, dict):
+        data = data.get("materials")
+    if not isinstance(data, list):
+        raise CatalogFileError(f"{source}: expected a list of materials (or {{\"materials\": [...]}})")
+    out, ids = [], set()
+    for i, item in enumerate(data):
+        where = f"{source}: materials[{i}]"
+        if not isinstance(item, dict):
+            raise CatalogFileError(f"{where}: expected an object with id, spec, description")
+        unknown = set(item) - {"id", "spec", "description"}
+        if unknown:
+            raise CatalogFileError(f"{where}: unknown keys {sorted(unknown)}")
+        try:
+            check_id(item.get("id"))
+        except ValueError as e:
+            raise CatalogFileError(f"{where}.{e}") from None
+        spec = item.get("spec")
+        if not isinstance(spec, dict) or not isinstance(spec.get("model"), str):
+            raise CatalogFileError(f"{where}.spec: expected an object with a \"model\" name")
+        description = item.get("description", "")
+        if not isinstance(description, str):
+            raise CatalogFileError(f"{where}.description: expected a string")
+        if item["id"] in ids:
+            raise CatalogFileError(f"{where}: duplicate id {item['id']!r}")
+        ids.add(item["id"])
+        out.append({"id": item["id"], "spec": spec, "description": description})
+    return out
+
+
+def read_document(path) -> object:
+    """Read a JSON or TOML (by the ``.toml`` suffix) file; errors name the file."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as e:
+        raise CatalogFileError(f"{path}: cannot read ({e.strerror or e})") from None
+    try:
+        return tomllib.loads(text) if path.suffix.lower() == ".toml" else json.loads(text)
+    except (ValueError, tomllib.TOMLDecodeError) as e:
+        raise CatalogFileError(f"{path}: not valid {'TOML' if path.suffix.lower() == '.toml' else 'JSON'}: {e}") from None
+
+
+def builtin_entries() -> list[dict]:
+    """The built-in catalog shipped as package data."""
+    text = resources.files("brdf.service").joinpath("data/catalog.json").read_text(encoding="utf-8")
+    return parse_entries(json.loads(text), "built-in catalog")
