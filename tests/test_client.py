@@ -80,35 +80,55 @@ def test_split_batches_in_flight_come_back_in_order(url, rng, concurrency):
 
 def test_each_request_is_packed_while_the_server_answers_the_one_before(url, rng, monkeypatch):
     """On one connection, the rows of request k + 1 are packed after request k is sent and
-    before its answer is read (so packing overlaps the server's work), in two sets of
-    arrays used in turn: the answer is still right row for row."""
-    from brdf_client import _lean, wire
+    before its answer arrives (so packing overlaps the server's work), in two arrays used
+    in turn: the answer is still right row for row. httpx's event hooks mark a request
+    about to be sent and an answer's head received."""
+    from brdf_client import wire
 
     events = []
-    real_pack, real_send, real_head = wire.pack_span, _lean._Connection.send, _lean._Connection.head
+    real_pack = wire.pack_span
 
-    def pack_span(a, b, start, stop, scratch=None):
+    def pack_span(a, b, start, stop, out=None):
         events.append(f"pack {start}")
-        return real_pack(a, b, start, stop, scratch)
-
-    def send(self, head, body):
-        events.append("send")
-        return real_send(self, head, body)
-
-    def head(self):
-        events.append("answer")
-        return real_head(self)
+        return real_pack(a, b, start, stop, out)
 
     monkeypatch.setattr(wire, "pack_span", pack_span)
-    monkeypatch.setattr(_lean._Connection, "send", send)
-    monkeypatch.setattr(_lean._Connection, "head", head)
     wi, wo = rng.normal(size=(4000, 3)), hemisphere(rng, 4000)
     with Client(url, chunk_rows=1000, concurrency=1) as c:
+        c._http.event_hooks = {"request": [lambda r: events.append("send")],
+                               "response": [lambda r: events.append("answer")]}
         p = c.pdf("white", wi, wo)
     assert events == ["pack 0", "send", "pack 1000", "answer", "send", "pack 2000", "answer",
                       "send", "pack 3000", "answer", "send", "answer"]
     expect = np.where(wi[:, 2] > 0, wi[:, 2] / np.linalg.norm(wi, axis=1), 0) / np.pi
     np.testing.assert_allclose(p, expect, rtol=1e-5, atol=1e-7)
+
+
+def test_eval_pdf_is_eval_and_pdf_in_one_round_trip(url, rng):
+    """Against the service: the same f and pdf as the eval and pdf calls (the same float32
+    rows, bit for bit), and Lambert's closed forms; split batches, cosine and the async
+    client alike."""
+    wi, wo = rng.normal(size=(2345, 3)), hemisphere(rng, 2345)
+    with Client(url, chunk_rows=1000) as c:
+        f, p = c.eval_pdf("rgb", wi, wo)
+        np.testing.assert_array_equal(f, c.eval("rgb", wi, wo))
+        np.testing.assert_array_equal(p, c.pdf("rgb", wi, wo))
+        fc, pc = c.eval_pdf("rgb", wi, wo, cosine=True)
+        np.testing.assert_array_equal(fc, c.eval("rgb", wi, wo, cosine=True))
+        np.testing.assert_array_equal(pc, p)
+    above = wi[:, 2] > 0
+    cos_i = np.where(above, wi[:, 2] / np.linalg.norm(wi, axis=1), 0)
+    assert f.shape == (2345, 3) and p.shape == (2345,) and f.dtype == p.dtype == np.float32
+    np.testing.assert_allclose(f, np.where(above[:, None], ALBEDO / np.pi, 0), rtol=1e-6)
+    np.testing.assert_allclose(p, cos_i / np.pi, rtol=1e-5, atol=1e-7)
+
+    async def run():
+        async with AsyncClient(url, chunk_rows=700, concurrency=2) as c:
+            return await c.eval_pdf("rgb", wi, wo)
+
+    fa, pa = asyncio.run(run())
+    np.testing.assert_array_equal(fa, f)
+    np.testing.assert_array_equal(pa, p)
 
 
 def test_an_error_in_a_split_batch_is_raised_and_the_client_stays_usable(url, rng):

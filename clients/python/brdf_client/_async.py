@@ -3,26 +3,30 @@
 from __future__ import annotations
 
 import asyncio
+import json
+from functools import partial
 
 import httpx
 
 from . import _common as common
 from . import wire
-from ._sync import _RETRYABLE
-from .errors import TransportError
 
 
 class AsyncClient:
-    """Asynchronous client (``async with AsyncClient(url) as c: f = await c.eval(...)``).
+    """Asynchronous client (``async with AsyncClient(url) as c: f = await c.eval(...)``)
+    on one httpx connection pool; the parameters are :class:`brdf_client.Client`'s.
 
     Split batches are sent concurrently, at most ``concurrency`` at a time.
     """
 
     def __init__(self, url: str, token: str | None = None, timeout: float = 60.0, retries: int = common.RETRIES,
                  chunk_rows: int = wire.DEFAULT_CHUNK, concurrency: int = 4):
+        if int(chunk_rows) < 1 or int(concurrency) < 1:
+            raise ValueError(f"chunk_rows ({chunk_rows}) and concurrency ({concurrency}) must be at least 1")
         self.retries, self.chunk_rows = int(retries), int(chunk_rows)
-        self._limit = asyncio.Semaphore(concurrency)
-        self._http = httpx.AsyncClient(base_url=url.rstrip("/"), headers=common.headers(token), timeout=timeout)
+        self._limit = asyncio.Semaphore(int(concurrency))
+        self._http = httpx.AsyncClient(base_url=common.base_url(url), headers=common.headers(token),
+                                       timeout=timeout)
 
     async def aclose(self) -> None:
         await self._http.aclose()
@@ -33,31 +37,35 @@ class AsyncClient:
     async def __aexit__(self, *exc):
         await self.aclose()
 
-    async def _request(self, method: str, path: str, retry_all: bool = True, **kw) -> httpx.Response:
+    async def _request(self, method: str, path: str, reading=common.Reading, retry_all: bool = True,
+                       **kw) -> bytes:
+        """As :meth:`brdf_client.Client._request`."""
         attempt = 0
         while True:
             try:
-                return common.check(await self._http.request(method, path, **kw))
-            except _RETRYABLE as e:
-                retryable = retry_all or isinstance(e, (httpx.ConnectError, httpx.ConnectTimeout))
-                if not retryable or attempt >= self.retries:
-                    raise TransportError(f"{method} {path}: {e!r}") from e
-                await asyncio.sleep(common.BACKOFF_S * 2**attempt)
+                async with self._http.stream(method, path, **kw) as response:
+                    answer = reading(response)
+                    async for chunk in response.aiter_raw():
+                        if not answer.feed(chunk):
+                            break
+                    return answer.result()
+            except httpx.TransportError as e:
+                await asyncio.sleep(common.backoff(e, attempt, self.retries, retry_all, method, path))
                 attempt += 1
 
     async def _query(self, op: str, material: str, a, b, params=None):
         a, b, n = common.query_sides(op, a, b)
         path = common.query_path(material, op)
+        answer = wire.Answer(op, n)
 
         async def one(span):
             async with self._limit:
                 rows = wire.pack_span(a, b, *span)
-                r = await self._request("POST", path, content=rows.tobytes(), params=params,
-                                        headers={"Content-Type": wire.MEDIA_TYPE})
-            return wire.unpack(op, r.content, r.headers, len(rows))
+                await self._request("POST", path, lambda r: common.Reading(r, partial(answer.slot, span)),
+                                    content=rows.tobytes(), params=params, headers=common.rows_headers(rows))
 
-        parts = await asyncio.gather(*(one(s) for s in wire.spans(n, self.chunk_rows)))
-        return wire.finish(op, wire.join(list(parts)))
+        await asyncio.gather(*(one(s) for s in wire.spans(n, self.chunk_rows)))
+        return wire.finish(op, answer.rows)
 
     async def eval(self, material: str, wi, wo, cosine: bool = False):
         return await self._query("eval", material, wi, wo, {"cosine": "true"} if cosine else None)
@@ -65,36 +73,37 @@ class AsyncClient:
     async def pdf(self, material: str, wi, wo):
         return await self._query("pdf", material, wi, wo)
 
+    async def eval_pdf(self, material: str, wi, wo, cosine: bool = False):
+        return await self._query("eval_pdf", material, wi, wo, {"cosine": "true"} if cosine else None)
+
     async def sample(self, material: str, wo, u) -> wire.Sample:
         return await self._query("sample", material, wo, u)
 
     async def health(self) -> dict:
-        return (await self._request("GET", "/healthz")).json()
+        return json.loads(await self._request("GET", "/healthz"))
 
     async def models(self) -> list[dict]:
-        return (await self._request("GET", "/v1/models")).json()
+        return json.loads(await self._request("GET", "/v1/models"))
 
     async def materials(self) -> list[dict]:
-        return (await self._request("GET", "/v1/materials")).json()
+        return json.loads(await self._request("GET", "/v1/materials"))
 
     async def material(self, material: str) -> dict:
-        return (await self._request("GET", f"/v1/materials/{common.quote(material)}")).json()
+        return json.loads(await self._request("GET", f"/v1/materials/{common.quote(material)}"))
 
     async def create(self, material_id: str, spec: dict | None = None, file=None, filename: str | None = None,
                      description: str = "") -> dict:
         kw = common.create_request(material_id, spec, file, filename, description)
-        return (await self._request("POST", "/v1/materials", retry_all=False, **kw)).json()
+        return json.loads(await self._request("POST", "/v1/materials", retry_all=False, **kw))
 
     async def delete(self, material_id: str) -> None:
         await self._request("DELETE", f"/v1/materials/{common.quote(material_id)}", retry_all=False)
 
     async def scene(self, materials, needs=("eval", "sample", "pdf"), channels="rgb") -> dict:
-        return (await self._request("POST", "/v1/scenes", json=common.scene_body(materials, needs, channels))).json()
+        return json.loads(await self._request("POST", "/v1/scenes",
+                                              json=common.scene_body(materials, needs, channels)))
 
     async def table(self, material: str, format: str = "exr", shape=None, path=None) -> bytes:
-        data = (await self._request("GET", f"/v1/materials/{common.quote(material)}/table",
-                                    params=common.table_params(format, shape))).content
-        if path is not None:
-            with open(path, "wb") as fh:
-                fh.write(data)
-        return data
+        data = await self._request("GET", f"/v1/materials/{common.quote(material)}/table",
+                                   params=common.table_params(format, shape))
+        return common.write_table(data, path)

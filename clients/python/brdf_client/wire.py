@@ -1,14 +1,20 @@
 """The binary wire format (little-endian float32 rows) and batch splitting, shared by the
-sync and async clients. The service documents the same layout in ``service.codec``."""
+sync and async clients. The service documents the same layout in ``brdf.service.codec``.
+
+Requests are N x 6 rows (``wi.xyz, wo.xyz``; ``wo.xyz, u0, u1, u2`` for sample). Answers
+are N x columns rows, with headers ``X-Count`` (N) and ``X-Channels`` (C): eval C, pdf 1,
+eval_pdf C + 1 (f, then the pdf), sample 3 + 1 + C (``wi.xyz, pdf, weight``).
+"""
 
 from __future__ import annotations
 
+import re
 import threading
 from typing import NamedTuple
 
 import numpy as np
 
-from . import _compiled
+from .errors import ProtocolError
 
 MEDIA_TYPE = "application/octet-stream"
 #: rows per request when a batch is split (the server's limit is far larger)
@@ -49,47 +55,15 @@ def pack(a, b, names=("wi", "wo")) -> np.ndarray:
     return pack_span(a, b, 0, n)
 
 
-def pack_span(a: np.ndarray, b: np.ndarray, start: int, stop: int, scratch: "Scratch | None" = None) -> np.ndarray:
-    """Rows ``start:stop`` of two checked sides (see :func:`sides`) as (n, 6) float32.
-
-    Each side is cast to contiguous float32 triples first, then the triples are
-    interleaved as opaque 12-byte items: numpy copies them in one loop over the rows,
-    where assigning ``out[:, :3]`` runs its inner loop once per row of 3 (2x slower).
-    With ``scratch``, the rows and the cast triples are written into its arrays (the
-    rows returned are valid until its next use), so packing allocates nothing. Where
-    numba is installed, large float64 and float32 batches are packed in one compiled
-    loop instead (:mod:`brdf_client._compiled`; the same bytes).
-    """
+def pack_span(a: np.ndarray, b: np.ndarray, start: int, stop: int, out: np.ndarray | None = None) -> np.ndarray:
+    """Rows ``start:stop`` of two checked sides (see :func:`sides`) as (n, 6) float32,
+    written into ``out`` (at least n rows; the first n are returned) when given, so that
+    a thread sending many requests packs them into the same memory."""
     n = stop - start
-    out, tmp = scratch.arrays(n) if scratch is not None else (np.empty((n, 6), dtype="<f4"), None)
-    if _compiled.pack_into(a, b, start, stop, out):
-        return out
-    triples = out.view("V12")  # (n, 2): the row's first and second triple
-    for k, side in enumerate((a, b)):
-        part = side if len(side) == 1 else side[start:stop]
-        if tmp is not None and len(part) == n:
-            np.copyto(tmp, part, casting="unsafe")  # the cast astype makes, into reused memory
-            cast = tmp
-        else:
-            cast = np.ascontiguousarray(part, dtype="<f4")
-        triples[:, k] = cast.view("V12")[:, 0]
-    return out
-
-
-class Scratch:
-    """Packing arrays reused across the requests one thread sends: fresh arrays of a
-    batch's size cost a page fault per 4 KiB on first touch, which was a third of the
-    client's packing time."""
-
-    def __init__(self):
-        self._rows = np.empty((0, 6), dtype="<f4")
-        self._cast = np.empty((0, 3), dtype="<f4")
-
-    def arrays(self, n: int) -> tuple[np.ndarray, np.ndarray]:
-        if len(self._rows) < n:
-            self._rows = np.empty((n, 6), dtype="<f4")
-            self._cast = np.empty((n, 3), dtype="<f4")
-        return self._rows[:n], self._cast[:n]
+    rows = np.empty((n, 6), dtype="<f4") if out is None else out[:n]
+    for columns, side in ((slice(0, 3), a), (slice(3, 6), b)):
+        np.copyto(rows[:, columns], side if len(side) == 1 else side[start:stop], casting="same_kind")
+    return rows
 
 
 def spans(n: int, size: int) -> list[tuple[int, int]]:
@@ -98,23 +72,30 @@ def spans(n: int, size: int) -> list[tuple[int, int]]:
 
 
 #: columns of each answer for C channels
-COLUMNS = {"eval": lambda c: c, "pdf": lambda c: 1, "sample": lambda c: 4 + c}
+COLUMNS = {"eval": lambda c: c, "pdf": lambda c: 1, "eval_pdf": lambda c: c + 1, "sample": lambda c: 4 + c}
+_NUMBER = re.compile(r"[0-9]{1,12}")
 
 
-def unpack(op: str, content: bytes, headers, expect_rows: int) -> np.ndarray:
-    """A binary answer as an (N, columns) float32 array, checked against its headers."""
-    columns = _columns(op, headers, expect_rows, len(content))
-    return np.frombuffer(content, dtype="<f4").reshape(expect_rows, columns)
+def _number(headers, name: str) -> int:
+    """The one decimal value of header ``name``; a missing, repeated or malformed one is a
+    protocol error."""
+    values = headers.get_list(name)
+    if len(values) != 1 or not _NUMBER.fullmatch(values[0].strip()):
+        raise ProtocolError(f"answer header {name}: expected one decimal number, got {values!r:.80}")
+    return int(values[0])
 
 
-def _columns(op: str, headers, expect_rows: int, nbytes: int) -> int:
-    """Columns of an answer of ``nbytes`` bytes, checked against its headers and the rows sent."""
-    count, channels = int(headers["x-count"]), int(headers["x-channels"])
+def answer_bytes(op: str, headers, rows: int, declared: int | None) -> tuple[int, int]:
+    """(columns, bytes) of the answer to ``rows`` rows of ``op``, from its ``X-Count`` and
+    ``X-Channels`` headers; an answer for other rows, or whose declared length (None when
+    chunked) is not its rows x columns x 4 bytes, is a protocol error."""
+    count, channels = _number(headers, "x-count"), _number(headers, "x-channels")
     columns = COLUMNS[op](channels)
-    if count != expect_rows or nbytes != count * columns * 4:
-        raise ValueError(f"answer holds {nbytes // 4} floats for {count} rows of {columns}; "
-                         f"{expect_rows} rows were sent")
-    return columns
+    expect = count * columns * 4
+    if count != rows or (declared is not None and declared != expect):
+        raise ProtocolError(f"answer of {declared} bytes for {count} rows of {columns} float32; "
+                            f"{rows} rows were sent")
+    return columns, expect
 
 
 class Answer:
@@ -127,30 +108,24 @@ class Answer:
         self.rows: np.ndarray | None = None
         self._lock = threading.Lock()
 
-    def slot(self, span: tuple[int, int], headers, nbytes: int) -> memoryview:
+    def slot(self, span: tuple[int, int], headers, declared: int | None) -> memoryview:
         """The bytes of rows ``span`` of the answer, after checking the request's headers."""
         start, stop = span
-        columns = _columns(self.op, headers, stop - start, nbytes)
+        columns, _ = answer_bytes(self.op, headers, stop - start, declared)
         with self._lock:
             if self.rows is None:
                 self.rows = np.empty((self.n, columns), dtype="<f4")
         if self.rows.shape[1] != columns:
-            raise ValueError(f"answers of one batch disagree on their columns ({self.rows.shape[1]} and {columns})")
+            raise ProtocolError(f"answers of one batch disagree on their columns ({self.rows.shape[1]} and {columns})")
         return memoryview(self.rows[start:stop]).cast("B")
-
-
-def join(parts: list[np.ndarray]) -> np.ndarray:
-    return np.concatenate(parts, axis=0) if len(parts) > 1 else parts[0]
 
 
 def finish(op: str, rows: np.ndarray):
     """The user-facing result of ``op`` from its answer rows."""
     if op == "pdf":
         return rows[:, 0]
+    if op == "eval_pdf":
+        return rows[:, :-1], rows[:, -1]
     if op == "sample":
-        return split_sample(rows)
+        return Sample(rows[:, :3], rows[:, 3], rows[:, 4:])
     return rows
-
-
-def split_sample(rows: np.ndarray) -> Sample:
-    return Sample(rows[:, :3], rows[:, 3], rows[:, 4:])
