@@ -13,9 +13,9 @@ from fastapi.testclient import TestClient
 from brdf import models
 from brdf.models.halfdiff import fold_phi_d, to_halfdiff
 from brdf.tabulate import metrics
-from brdf.tabulate.neural import nbrdf
-from brdf.tabulate.neural import onnx_export
+from brdf.tabulate.neural import nbrdf, network, onnx_export
 from brdf.tabulate.neural.fit import fit, initial_weights
+from network_reference import float32_error_bound, reference_network, transform_error_bound
 
 LAMBERT = {"model": "lambert", "albedo": [0.2, 0.5, 0.8]}
 TINY = dict(hidden=(8, 8), epochs=4, samples=16384, batch=1024, progress=False, validation_pairs=1 << 14)
@@ -50,26 +50,36 @@ def chrome_graph():
 
 
 def test_graph_transform_equals_halfdiff(chrome_graph):
-    """The in-graph (trig-free) transform gives the network inputs computed from
-    models.halfdiff angles with phi_d folded, as the paper defines them."""
+    """The in-graph (trig-free) float32 transform gives the network inputs computed in
+    float64 from models.halfdiff angles with phi_d folded, as the paper defines them,
+    within the bound of its float32 arithmetic (tests/network_reference.py)."""
     wi, wo = _pairs(50_000, 3)
     swi, swo = _special_pairs()
     wi, wo = np.concatenate([wi, swi]), np.concatenate([wo, swo])
     _, x = _run(_session(chrome_graph), wi, wo)
     th, _, td, pd = to_halfdiff(wi, wo)
-    ref = nbrdf.net_inputs(th, td, fold_phi_d(pd))
-    np.testing.assert_allclose(x, ref, atol=2e-5)
+    ref = network.net_inputs(th, td, fold_phi_d(pd))
+    bound = transform_error_bound(th)
+    assert np.all(np.abs(x - ref) <= bound)
+    assert np.median(np.abs(x - ref).max(axis=1)) < 1e-6  # float32's accuracy, not the bound's
     # reciprocity: swapping wi and wo gives the same inputs (fold), hence the same f
     _, x2 = _run(_session(chrome_graph), wo[:-7], wi[:-7])
-    np.testing.assert_allclose(x2, x[:-7], atol=2e-5)
+    assert np.all(np.abs(x2 - x[:-7]) <= 2 * bound[:-7])
 
 
 def test_graph_equals_the_shipped_fit(chrome_graph):
-    """A shipped NBRDF network exported to ONNX evaluates as NeuralMERL (trig, numpy)."""
+    """A shipped NBRDF network exported to ONNX: its float32 network against the float64
+    network at the graph's own inputs, and end to end against NeuralMERL (float64, from the
+    directions), each within the bound of float32 arithmetic on every CPU."""
+    weights = nbrdf.load_weights("chrome")
     wi, wo = _pairs(50_000, 4)
-    f, _ = _run(_session(chrome_graph), wi, wo)
+    f, x = _run(_session(chrome_graph), wi, wo)
+    exact = reference_network(weights, x)
+    assert np.all(np.abs(f - exact) <= float32_error_bound(weights, x))
+    th, _, td, pd = to_halfdiff(wi, wo)
     ref = nbrdf.NeuralMERL("chrome").eval(wi, wo)
-    np.testing.assert_allclose(f, ref, rtol=2e-3, atol=1e-5)
+    bound = float32_error_bound(weights, network.net_inputs(th, td, fold_phi_d(pd)), transform_error_bound(th))
+    assert np.all(np.abs(f - ref) <= bound)
     assert ref.max() > 100  # the specular peak is among the pairs compared
 
 
@@ -129,7 +139,11 @@ def test_onnx_file_equals_the_neural_model_and_the_numpy_net(lambert_fit, lamber
     f = brdf.eval(wi, wo)
     assert f.dtype == np.float64 and f.shape == (20_000, 3)
     np.testing.assert_array_equal(f, direct.astype(np.float64))
-    np.testing.assert_allclose(f, lambert_fit.brdf().eval(wi, wo), rtol=1e-4, atol=1e-6)
+    # the file's float32 graph against the fit's network (float64), within float32 rounding
+    th, _, td, pd = to_halfdiff(wi, wo)
+    x = network.net_inputs(th, td, fold_phi_d(pd))
+    bound = float32_error_bound(lambert_fit.weights, x, transform_error_bound(th))
+    assert np.all(np.abs(f - lambert_fit.brdf().eval(wi, wo)) <= bound)
     # the base-class conventions: invalid and below-horizon input give 0
     bad = np.array([[0, 0, -1], [np.nan, 0, 1], [0, 0, 0]])
     np.testing.assert_array_equal(brdf.eval(bad, [0, 0, 1]), 0)

@@ -186,7 +186,7 @@ def test_prefetch_compiles_to_a_prefetch_and_reads_nothing():
         flat(np.zeros(3))
 
 
-
+def test_linear_returns_bin_values_at_centres():
     rng = np.random.default_rng(5)
     values = rng.random((9, 8, 12, 3))
     table = HalfAngleTable(values)
@@ -221,7 +221,10 @@ def test_baked_values_equal_the_source_at_bin_centres(spec):
             below += 1
             continue
         wi, wo = _centre_dirs(th, td, pd)
-        assert np.allclose(table.values[i, j, k], brdf.eval(wi, wo)[0], rtol=1e-6, atol=1e-12)
+        # float64 on both sides (the NBRDF net too): they differ only by the centre's angles
+        # going through directions and back (~1e-15 rad) times the source's relative
+        # gradient (< 1e3 here), whatever the CPU or the batch
+        assert np.allclose(table.values[i, j, k], brdf.eval(wi, wo)[0], rtol=1e-9, atol=1e-300)
         above += 1
     assert below > 0 and above > 100
     assert np.all(table.values >= 0)
@@ -285,6 +288,24 @@ def test_table_spec_bakes_and_caches():
     assert a.spec["source"] == {"model": "lambert", "albedo": 0.3}
     names = [m["model"] for m in models.list_models()]
     assert "table" in names and "nbrdf" in names
+
+
+def test_the_layer_s_models_publish_their_parameter_definitions():
+    """list_models() shows the Param objects the specs are checked against, as for the
+    analytic models, and a spec is checked through them."""
+    from brdf.models.params import Param
+    from brdf.tabulate.neural.nbrdf import NeuralMERL
+    from brdf.tabulate.neural.onnx_model import NeuralBRDF
+    from brdf.tabulate.specs import TABLE_PARAMS
+
+    listed = {m["model"]: m for m in models.list_models()}
+    for name, params in (("table", TABLE_PARAMS), ("nbrdf", NeuralMERL.params), ("neural", NeuralBRDF.params)):
+        assert all(isinstance(p, Param) for p in params)
+        assert listed[name]["parameters"] == [p.describe() for p in params]
+    with pytest.raises(ValueError, match=r"table.shape\[1\]: expected an integer"):
+        models.from_spec({"model": "table", "source": {"model": "lambert"}, "shape": [8, 8.5, 8]})
+    with pytest.raises(ValueError, match="table.source: expected a model spec"):
+        models.from_spec({"model": "table", "source": 3})
 
 
 @pytest.mark.parametrize("spec,match", [

@@ -1,5 +1,6 @@
-"""The neural fits of real MERL materials: the README's formula (written out here in
-float32), magnitudes quoted with the data, reciprocity and the spec."""
+"""The neural fits of real MERL materials: the data description's formula (written out here
+one pair at a time), its float32 evaluation within the bound of float32 arithmetic, values
+that do not depend on the batch, magnitudes quoted with the data, reciprocity and the spec."""
 
 from __future__ import annotations
 
@@ -8,18 +9,11 @@ import pytest
 
 from brdf import models
 from brdf.tabulate.neural.nbrdf import MATERIALS, load_weights
+from network_reference import float32_error_bound, network_lipschitz, reference_eval
 
 
 def ref_eval(material, theta_h, theta_d, phi_d):
-    W1, b1, W2, b2, W3, b3 = load_weights(material)
-    out = []
-    for th, td, pd in zip(theta_h, theta_d, phi_d):
-        x = np.array([np.sin(th), 0.0, np.cos(th), np.sin(td) * np.cos(pd), np.sin(td) * np.sin(pd),
-                      np.cos(td)], dtype=np.float32)
-        h1 = np.maximum(x @ W1 + b1, 0)
-        h2 = np.maximum(h1 @ W2 + b2, 0)
-        out.append(np.maximum(np.exp(h2 @ W3 + b3) - 1, 0))
-    return np.array(out, dtype=np.float64)
+    return reference_eval(load_weights(material), theta_h, theta_d, phi_d)
 
 
 def _dirs(th, td, pd):
@@ -40,7 +34,48 @@ def test_formula(material):
     pd = rng.random(200) * np.pi  # already folded
     wi, wo = _dirs(th, td, pd)
     got = models.from_spec({"model": "nbrdf", "material": material}).eval(wi, wo)
-    assert np.allclose(got, ref_eval(material, th, td, pd), rtol=2e-5, atol=1e-7)
+    # float64 on both sides; eval's inputs come through directions and back to angles, an
+    # error below 1e-14 rad (cos 0.6 > 0.8: no pole), which the net's Lipschitz bound L
+    # (z changes by at most L |dx|) makes a relative change of at most e^(L 1e-14) - 1
+    ref = ref_eval(material, th, td, pd)
+    rtol = np.expm1(network_lipschitz(load_weights(material)) * 1e-14) + 1e-13
+    assert rtol < 1e-9
+    np.testing.assert_allclose(got, ref, rtol=rtol, atol=1e-300)
+
+
+@pytest.mark.parametrize("material", ["chrome", "red-fabric"])
+def test_a_value_does_not_depend_on_the_batch(material):
+    """One pair's value is the same alone, in batches of 7 and 1000, and in one of 100,000."""
+    brdf = models.from_spec({"model": "nbrdf", "material": material})
+    rng = np.random.default_rng(5)
+    wi, wo = rng.normal(size=(2, 100_000, 3))
+    wi[:, 2], wo[:, 2] = np.abs(wi[:, 2]), np.abs(wo[:, 2])
+    whole = brdf.eval(wi, wo)
+    for n, m in ((1, 200), (7, 3003), (1000, 3000)):
+        parts = np.concatenate([brdf.eval(wi[s:s + n], wo[s:s + n]) for s in range(0, m, n)])
+        np.testing.assert_array_equal(parts, whole[:m])
+
+
+@pytest.mark.parametrize("material", MATERIALS)
+def test_the_float32_formula_agrees_within_float32_rounding(material):
+    """The data description evaluates in float32: that differs from the runtime's float64
+    value by no more than float32 arithmetic may (tests/network_reference.py), input
+    rounding included; on every CPU, whatever the BLAS kernel."""
+    weights = load_weights(material)
+    rng = np.random.default_rng(2)
+    th, td, pd = rng.random((3, 20_000)) * np.array([[np.pi / 2], [np.pi / 2], [np.pi]])
+    brdf = models.from_spec({"model": "nbrdf", "material": material})
+    x64 = np.stack([np.sin(th), 0 * th, np.cos(th), np.sin(td) * np.cos(pd), np.sin(td) * np.sin(pd),
+                    np.cos(td)], 1)
+    x32 = x64.astype(np.float32)
+    h = np.maximum(x32 @ weights[0] + weights[1], np.float32(0))
+    h = np.maximum(h @ weights[2] + weights[3], np.float32(0))
+    f32 = np.maximum(np.exp(h @ weights[4] + weights[5]) - np.float32(1), np.float32(0))
+    f64 = brdf.eval_angles(th, td, pd)
+    x_error = np.abs(x32 - x64).max(axis=1, keepdims=True)
+    bound = float32_error_bound(weights, x64, x_error)
+    assert np.all(np.abs(f32 - f64) <= bound)
+    assert np.median(bound / (1 + f64)) < 1e-3  # not vacuous: an error of 0.1 % would exceed it
 
 
 def test_quoted_magnitudes_fix_the_units():

@@ -8,6 +8,12 @@ against it and ``models.list_models()`` publishes it. Kinds:
 * ``floats`` -- a non-empty list of numbers, each in [lo, hi]
 * ``choice`` -- a string from ``choices``
 * ``string`` -- free text (names such as an IOR material; checked by the model)
+* ``int``    -- one integer in [lo, hi]
+* ``ints``   -- a non-empty list of integers, each in [lo, hi]
+* ``spec``   -- a model spec (a JSON object, or its text; checked when it is built)
+
+:func:`check_spec` checks a whole spec against a model's parameters; the registry uses it
+for the model classes, and the layers that register factories for their specs.
 """
 
 from __future__ import annotations
@@ -34,7 +40,7 @@ class Param:
 
     def describe(self) -> dict:
         d = {"name": self.name, "kind": self.kind, "meaning": self.meaning, "unit": self.unit}
-        if self.kind in ("float", "color", "floats"):
+        if self.kind in ("float", "color", "floats", "int", "ints"):
             d["range"] = [self.lo, self.hi]
         if self.choices:
             d["choices"] = list(self.choices)
@@ -49,6 +55,15 @@ class Param:
         x = float(x)
         if not math.isfinite(x):
             raise ValueError(f"{label}: must be finite, got {x}")
+        if (self.lo is not None and x < self.lo) or (self.hi is not None and x > self.hi):
+            raise ValueError(f"{label}: {x} is outside the accepted range [{self.lo}, {self.hi}]")
+        return x
+
+    def _check_int(self, model: str, x, where: str = "") -> int:
+        label = f"{model}.{self.name}{where}"
+        if isinstance(x, bool) or not isinstance(x, (int, np.integer)):
+            raise ValueError(f"{label}: expected an integer, got {type(x).__name__} {x!r}")
+        x = int(x)
         if (self.lo is not None and x < self.lo) or (self.hi is not None and x > self.hi):
             raise ValueError(f"{label}: {x} is outside the accepted range [{self.lo}, {self.hi}]")
         return x
@@ -82,7 +97,38 @@ class Param:
             if not isinstance(value, str):
                 raise ValueError(f"{label}: expected a string, got {type(value).__name__}")
             return value
+        if self.kind == "int":
+            return self._check_int(model, value)
+        if self.kind == "ints":
+            if not isinstance(value, (list, tuple)) or len(value) == 0:
+                raise ValueError(f"{label}: expected a non-empty list of integers, got {value!r}")
+            return [self._check_int(model, v, f"[{i}]") for i, v in enumerate(value)]
+        if self.kind == "spec":
+            if not isinstance(value, (dict, str)):
+                raise ValueError(f"{label}: expected a model spec (a JSON object), got {type(value).__name__}")
+            return value
         raise AssertionError(f"unknown parameter kind {self.kind}")  # pragma: no cover
+
+
+def check_spec(model: str, params, spec: dict, channels: int = 3, reserved=("model",)) -> dict:
+    """{name: checked value} of every parameter in ``params``: the spec's value, else the
+    default, else None for an optional one; ``ValueError`` naming the field for an unknown
+    key (other than ``reserved``), a missing required parameter or an invalid value."""
+    known = {p.name: p for p in params}
+    for key in spec:
+        if key not in known and key not in reserved:
+            raise ValueError(f"{model}.{key}: unknown parameter (accepted: {', '.join(sorted(known)) or 'none'})")
+    values = {}
+    for p in params:
+        if p.name in spec:
+            values[p.name] = p.validate(model, spec[p.name], channels)
+        elif p.default is not None:
+            values[p.name] = p.validate(model, p.default, channels)
+        elif p.optional:
+            values[p.name] = None
+        else:
+            raise ValueError(f"{model}.{p.name}: missing required parameter ({p.meaning})")
+    return values
 
 
 #: parameters shared by every model that reflects through a Fresnel term

@@ -15,7 +15,7 @@ from typing import Callable
 
 import numpy as np
 
-from .params import Param
+from .params import Param, check_spec
 
 _MODELS: dict[str, type] = {}
 _FACTORIES: dict[str, Callable[[dict], object]] = {}
@@ -108,22 +108,7 @@ def from_spec(spec):
     cls = _MODELS[name]
     wavelengths = parse_wavelengths(spec["wavelengths"]) if "wavelengths" in spec else None
     channels = 3 if wavelengths is None else len(wavelengths)
-    known = {p.name: p for p in cls.params}
-    for key in spec:
-        if key not in known and key not in ("model", "wavelengths"):
-            raise ValueError(
-                f"{name}.{key}: unknown parameter (accepted: {', '.join(sorted(known)) or 'none'})"
-            )
-    values = {}
-    for p in cls.params:
-        if p.name in spec:
-            values[p.name] = p.validate(name, spec[p.name], channels)
-        elif p.default is not None:
-            values[p.name] = p.validate(name, p.default, channels)
-        elif p.optional:
-            values[p.name] = None
-        else:
-            raise ValueError(f"{name}.{p.name}: missing required parameter ({p.meaning})")
+    values = check_spec(name, cls.params, spec, channels, reserved=("model", "wavelengths"))
     brdf = cls(wavelengths=wavelengths, **values)
     brdf.channels = channels
     brdf.spec = _jsonable(spec)

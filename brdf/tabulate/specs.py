@@ -13,67 +13,51 @@ import json
 from collections import OrderedDict
 
 from brdf import models
+from brdf.models.params import Param, check_spec
 from brdf.models.registry import register_factory
 
 from .neural import nbrdf, onnx_model as neural
-from .tables.table import INTERPOLATIONS, MAPPINGS, MERL_SHAPE, WEIGHTINGS, HalfAngleTable, check_mapping, check_shape
+from .tables.table import (INTERPOLATIONS, MAPPINGS, MAX_BINS, MERL_SHAPE, WEIGHTINGS, HalfAngleTable,
+                           check_shape)
 
 CACHE_SIZE = 4
 _cache: "OrderedDict[str, HalfAngleTable]" = OrderedDict()
 
-TABLE_KEYS = ("model", "path", "source", "shape", "theta_h", "interpolation", "weighting")
-
-TABLE_DESCRIBE = {
-    "description": "Half-angle table: a MERL .binary or table .exr file, or a baked spec",
-    "energy_conserving": False,
-    "parameters": [
-        {"name": "path", "kind": "string", "meaning": "table file (.exr or MERL .binary)", "unit": "",
-         "default": None, "required": False},
-        {"name": "source", "kind": "spec", "meaning": "spec of the BRDF to bake (instead of path)",
-         "unit": "", "default": None, "required": False},
-        {"name": "shape", "kind": "ints", "meaning": "[n_theta_h, n_theta_d, n_phi_d] of a bake",
-         "unit": "", "default": list(MERL_SHAPE), "required": False},
-        {"name": "theta_h", "kind": "choice", "meaning": "theta_h mapping of a bake", "unit": "",
-         "choices": list(MAPPINGS), "default": "sqrt", "required": False},
-        {"name": "interpolation", "kind": "choice", "meaning": "lookup between bin centres", "unit": "",
-         "choices": list(INTERPOLATIONS), "default": "linear", "required": False},
-        {"name": "weighting", "kind": "choice", "unit": "", "choices": list(WEIGHTINGS), "default": "cos",
-         "required": False, "meaning": "bin weights of the linear lookup: 'cos' weights each neighbour by "
-         "cos theta_i cos theta_o of its centre, 'none' is plain multilinear"},
-    ],
-}
+#: the parameters of a "table" spec (``path``, or ``source`` with the grid of its bake)
+TABLE_PARAMS = (
+    Param("path", "string", "table file (.exr or MERL .binary)", optional=True),
+    Param("source", "spec", "spec of the BRDF to bake (instead of path)", optional=True),
+    Param("shape", "ints", "[n_theta_h, n_theta_d, n_phi_d] of a bake", "", 1, MAX_BINS, list(MERL_SHAPE)),
+    Param("theta_h", "choice", "theta_h mapping of a bake", default="sqrt", choices=MAPPINGS),
+    Param("interpolation", "choice", "lookup between bin centres", default="linear", choices=INTERPOLATIONS),
+    Param("weighting", "choice", "bin weights of the linear lookup: 'cos' weights each neighbour by "
+          "cos theta_i cos theta_o of its centre, 'none' is plain multilinear", default="cos",
+          choices=WEIGHTINGS),
+)
+TABLE_DESCRIPTION = "Half-angle table: a MERL .binary or table .exr file, or a baked spec"
 
 
 def table_from_spec(spec: dict) -> HalfAngleTable:
     from .tables.bake import bake
     from .tables.io import load
 
-    for key in spec:
-        if key not in TABLE_KEYS:
-            raise ValueError(f"table.{key}: unknown parameter (accepted: {', '.join(TABLE_KEYS[1:])})")
-    interpolation = spec.get("interpolation", "linear")
-    if interpolation not in INTERPOLATIONS:
-        raise ValueError(f"table.interpolation: {interpolation!r} is not one of {list(INTERPOLATIONS)}")
-    weighting = spec.get("weighting", "cos")
-    if weighting not in WEIGHTINGS:
-        raise ValueError(f"table.weighting: {weighting!r} is not one of {list(WEIGHTINGS)}")
+    values = check_spec("table", TABLE_PARAMS, spec)
+    interpolation, weighting = values["interpolation"], values["weighting"]
     if ("path" in spec) == ("source" in spec):
         raise ValueError("table.path: give exactly one of 'path' (a file) or 'source' (a spec to bake)")
     if "path" in spec:
         for key in ("shape", "theta_h"):
             if key in spec:
                 raise ValueError(f"table.{key}: only with 'source' (a file has its own grid)")
-        path = spec["path"]
-        if not isinstance(path, str):
-            raise ValueError(f"table.path: expected a string, got {type(path).__name__}")
+        path = values["path"]
         try:
             table = load(path, interpolation=interpolation)
         except FileNotFoundError:
             raise ValueError(f"table.path: {path}: no such file") from None
         return table if weighting == "cos" else table.with_interpolation(interpolation, weighting)
-    shape = check_shape(spec.get("shape", MERL_SHAPE), "table.shape")
-    theta_h = check_mapping(spec.get("theta_h", "sqrt"), "table.theta_h")
-    source = models.registry.parse_spec(spec["source"])
+    shape = check_shape(values["shape"], "table.shape")
+    theta_h = values["theta_h"]
+    source = models.registry.parse_spec(values["source"])
     key = json.dumps({"source": source, "shape": shape, "theta_h": theta_h}, sort_keys=True)
     table = _cache.get(key)
     if table is None:
@@ -91,7 +75,14 @@ def table_from_spec(spec: dict) -> HalfAngleTable:
     return out
 
 
+def _describe(description: str, params) -> dict:
+    """What :func:`brdf.models.list_models` publishes of a model registered here."""
+    return {"description": description, "energy_conserving": False,
+            "parameters": [p.describe() for p in params]}
+
+
 def register() -> None:
-    register_factory("table", table_from_spec, TABLE_DESCRIBE)
-    register_factory("nbrdf", nbrdf.from_spec, nbrdf.DESCRIBE)
-    register_factory("neural", neural.from_spec, neural.DESCRIBE)
+    """Register "table", "nbrdf" and "neural" (named in the ``brdf.models`` entry-point group)."""
+    register_factory("table", table_from_spec, _describe(TABLE_DESCRIPTION, TABLE_PARAMS))
+    register_factory("nbrdf", nbrdf.from_spec, _describe(nbrdf.NeuralMERL.__doc__, nbrdf.NeuralMERL.params))
+    register_factory("neural", neural.from_spec, _describe(neural.DESCRIPTION, neural.NeuralBRDF.params))

@@ -39,8 +39,9 @@ Method (the paper's, sec. 3 and 4, with the choices measured in docs/neural.md)
   same machine and torch build.
 
 After training, E (:func:`brdf.tabulate.metrics.projected_rmse`) and the log error
-(:func:`brdf.tabulate.metrics.log_error`) of the float32 network against the source are measured
-on ``validation_pairs`` uniform hemisphere pairs (independent of the training pairs).
+(:func:`brdf.tabulate.metrics.log_error`) of the network (:class:`.network.NetworkBRDF`)
+against the source are measured on ``validation_pairs`` uniform hemisphere pairs
+(independent of the training pairs).
 
 Known limits: isotropic only; the fit is smooth and can round off a specular peak narrower
 than the training pairs resolve; torch is needed only here (the ``train`` extra).
@@ -57,11 +58,12 @@ import numpy as np
 
 from brdf import models
 from brdf.models.base import BRDF
-from brdf.models.halfdiff import fold_phi_d, from_halfdiff, to_halfdiff
+from brdf.models.halfdiff import from_halfdiff
 
 from .. import metrics
 
 from . import onnx_export
+from .network import NetworkBRDF, net_inputs
 
 EPOCHS = 80
 SAMPLES = 1 << 19
@@ -70,30 +72,6 @@ LR = 5e-3
 HIDDEN = (21, 21)
 VALIDATION_PAIRS = 1 << 18
 LOSS_NAME = "mean |log(1 + f' cos theta_i) - log(1 + f cos theta_i)| over the training pairs, last epoch"
-
-
-def net_inputs(theta_h, theta_d, phi_d) -> np.ndarray:
-    """x = [h, d] (N, 6) float32 of angles (phi_d already folded into [0, pi))."""
-    theta_h, theta_d, phi_d = (np.ravel(a) for a in (theta_h, theta_d, phi_d))
-    sd = np.sin(theta_d)
-    x = np.stack([np.sin(theta_h), np.zeros_like(theta_h), np.cos(theta_h),
-                  sd * np.cos(phi_d), sd * np.sin(phi_d), np.cos(theta_d)], axis=1)
-    return x.astype(np.float32)
-
-
-class NetworkBRDF(BRDF):
-    """A fit's network evaluated in numpy (float32), the reference the ONNX graph matches."""
-
-    name = "neural-numpy"
-    energy_conserving = False
-
-    def __init__(self, weights):
-        self.weights = [np.asarray(w, np.float32) for w in weights]
-        self.channels = int(self.weights[-1].shape[0])
-
-    def _eval(self, wi, wo):
-        th, _, td, pd = to_halfdiff(wi, wo)
-        return onnx_export.mlp(net_inputs(th, td, fold_phi_d(pd)), self.weights).astype(np.float64)
 
 
 @dataclass
@@ -174,7 +152,7 @@ def training_pairs(brdf: BRDF, n: int, rng: np.random.Generator):
         th, td, pd, wi, wo = th[keep], td[keep], pd[keep], wi[keep], wo[keep]
         f = brdf.eval(wi, wo)
         ok = np.all(np.isfinite(f), axis=1)
-        xs.append(net_inputs(th[ok], td[ok], pd[ok]))
+        xs.append(net_inputs(th[ok], td[ok], pd[ok]).astype(np.float32))
         cs.append(wi[ok, 2])
         fs.append(np.maximum(f[ok], 0.0))
         have += int(ok.sum())

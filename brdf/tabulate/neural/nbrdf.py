@@ -9,14 +9,9 @@ name      meaning                                         unit  range           
 material  which fitted MERL material (see ``MATERIALS``)  --    one of the 12 shipped fits  --
 ========  ==============================================  ====  ==========================  =======
 
-Each fit is a 6-21-21-3 MLP evaluated in float32:
-
-    x  = [h_x, h_y, h_z, d_x, d_y, d_z],  h = (sin th, 0, cos th),
-         d = (sin td cos pd, sin td sin pd, cos td)
-    h1 = relu(x W1 + b1);  h2 = relu(h1 W2 + b2);  f_rgb = max(exp(h2 W3 + b3) - 1, 0)
-
-with (th, td, pd) the Rusinkiewicz angles of (wi, wo) and pd folded into [0, pi) by
-reciprocity, as MERL stores it (so f(wi, wo) = f(wo, wi) exactly).
+Each fit is a 6-21-21-3 MLP (:mod:`.network`: its formula, and why the float32 weights
+are evaluated in float64) of the Rusinkiewicz angles of (wi, wo), phi_d folded into
+[0, pi) by reciprocity, as MERL stores it (so f(wi, wo) = f(wo, wi) exactly).
 
 Units: the nets were trained on MERL values already multiplied by MERL's RGB scales
 (1/1500, 1.15/1500, 1.66/1500), so their output is f_r in 1/sr and no further scale is
@@ -36,23 +31,15 @@ from importlib import resources
 
 import numpy as np
 
-from brdf.models.base import BRDF
-from brdf.models.halfdiff import fold_phi_d, to_halfdiff
+from brdf.models.params import Param, check_spec
+
+from .network import NetworkBRDF
 
 MATERIALS = (
     "alum-bronze", "black-obsidian", "blue-acrylic", "chrome", "gold-metallic-paint",
     "green-latex", "nickel", "pearl-paint", "pink-felt", "red-fabric", "two-layer-gold",
     "white-diffuse-bball",
 )
-
-DESCRIBE = {
-    "description": "Neural fit (NBRDF MLP) of a real MERL material, 1/sr RGB",
-    "energy_conserving": False,
-    "parameters": [{
-        "name": "material", "kind": "choice", "meaning": "fitted MERL material", "unit": "",
-        "choices": list(MATERIALS), "default": None, "required": True,
-    }],
-}
 
 _LAYERS = ("W1", "b1", "W2", "b2", "W3", "b3")
 _SHAPES = {"W1": (6, 21), "b1": (21,), "W2": (21, 21), "b2": (21,), "W3": (21, 3), "b3": (3,)}
@@ -75,61 +62,19 @@ def load_weights(material: str) -> tuple[np.ndarray, ...]:
     return tuple(out)
 
 
-def mlp(x: np.ndarray, weights) -> np.ndarray:
-    """The NBRDF network on float32 inputs (N, 6) -> float32 (N, 3), clamped at 0."""
-    W1, b1, W2, b2, W3, b3 = weights
-    h = np.maximum(x @ W1 + b1, np.float32(0))
-    h = np.maximum(h @ W2 + b2, np.float32(0))
-    z = h @ W3 + b3
-    with np.errstate(over="ignore"):
-        f = np.exp(z) - np.float32(1)
-    f = np.where(np.isfinite(f), f, np.float32(0))  # an overflowing exp is not a value
-    return np.maximum(f, np.float32(0))
-
-
-def net_inputs(theta_h, theta_d, phi_d) -> np.ndarray:
-    """x = [h, d] of the README formula, float32 (N, 6)."""
-    x = np.empty((np.size(theta_h), 6), dtype=np.float32)
-    x[:, 0] = np.sin(theta_h)
-    x[:, 1] = 0.0
-    x[:, 2] = np.cos(theta_h)
-    sd = np.sin(theta_d)
-    x[:, 3] = sd * np.cos(phi_d)
-    x[:, 4] = sd * np.sin(phi_d)
-    x[:, 5] = np.cos(theta_d)
-    return x
-
-
-class NeuralMERL(BRDF):
-    """Neural (NBRDF) fit of a measured MERL material."""
+class NeuralMERL(NetworkBRDF):
+    """Neural fit (NBRDF MLP) of a real MERL material, 1/sr RGB."""
 
     name = "nbrdf"
-    energy_conserving = False
+    params = (Param("material", "choice", "fitted MERL material", choices=MATERIALS),)
 
     def __init__(self, material: str):
+        super().__init__(load_weights(material))
         self.material = material
-        self.weights = load_weights(material)
-        self.channels = 3
-
-    def eval_angles(self, theta_h, theta_d, phi_d) -> np.ndarray:
-        """f at Rusinkiewicz angles (phi_d folded here), (N, 3) float64."""
-        x = net_inputs(np.ravel(theta_h), np.ravel(theta_d), fold_phi_d(np.ravel(phi_d)))
-        return mlp(x, self.weights).astype(np.float64)
-
-    def _eval(self, wi, wo):
-        theta_h, _, theta_d, phi_d = to_halfdiff(wi, wo)
-        return self.eval_angles(theta_h, theta_d, phi_d)
 
 
 def from_spec(spec: dict) -> NeuralMERL:
-    for key in spec:
-        if key not in ("model", "material"):
-            raise ValueError(f"nbrdf.{key}: unknown parameter (accepted: material)")
-    if "material" not in spec:
-        raise ValueError("nbrdf.material: missing required parameter (one of: " + ", ".join(MATERIALS) + ")")
-    material = spec["material"]
-    if not isinstance(material, str):
-        raise ValueError(f"nbrdf.material: expected a string, got {type(material).__name__}")
-    brdf = NeuralMERL(material)
-    brdf.spec = {"model": "nbrdf", "material": material}
+    values = check_spec("nbrdf", NeuralMERL.params, spec)
+    brdf = NeuralMERL(values["material"])
+    brdf.spec = {"model": "nbrdf", **values}
     return brdf

@@ -42,21 +42,6 @@ def parameter_count(weights) -> int:
     return int(sum(np.asarray(w).size for w in weights))
 
 
-def mlp(x: np.ndarray, weights) -> np.ndarray:
-    """The network in float32 numpy: ``weights`` = [W1, b1, ..., WL, bL] (W: (in, out)),
-    ReLU between layers, output max(exp(z) - 1, 0) (0 where not finite)."""
-    h = np.asarray(x, dtype=np.float32)
-    n_layers = len(weights) // 2
-    for k in range(n_layers):
-        h = h @ np.asarray(weights[2 * k], np.float32) + np.asarray(weights[2 * k + 1], np.float32)
-        if k < n_layers - 1:
-            h = np.maximum(h, np.float32(0))
-    with np.errstate(over="ignore", invalid="ignore"):
-        f = np.exp(h) - np.float32(1)
-    f = np.where(np.isfinite(f), f, np.float32(0))
-    return np.maximum(f, np.float32(0))
-
-
 def _check_weights(weights):
     weights = [np.ascontiguousarray(w, dtype=np.float32) for w in weights]
     if len(weights) < 2 or len(weights) % 2:

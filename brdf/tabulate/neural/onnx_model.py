@@ -30,28 +30,17 @@ import threading
 import numpy as np
 
 from brdf.models.base import BRDF, Sample
+from brdf.models.params import Param, check_spec
 
 from . import onnx_export
 
-KEYS = ("model", "path", "threads")
 MAX_THREADS = 64
+DESCRIPTION = "Neural fit in an ONNX file (inputs wi, wo), run with onnxruntime, 1/sr"
 #: grid of the table baked for sampling
 SAMPLING_SHAPE = (90, 90, 180)
 #: rows per onnxruntime call: 2^16 keeps the layers' activations in cache (measured ~25 %
 #: faster per core than one call of 10^6 rows)
 _CHUNK = 1 << 16
-
-DESCRIBE = {
-    "description": "Neural fit in an ONNX file (inputs wi, wo), run with onnxruntime, 1/sr",
-    "energy_conserving": False,
-    "parameters": [
-        {"name": "path", "kind": "string", "meaning": "the fit's .onnx file", "unit": "",
-         "default": None, "required": True},
-        {"name": "threads", "kind": "int", "meaning": "onnxruntime intra-op threads", "unit": "",
-         "min": 1, "max": MAX_THREADS, "default": 1, "required": False},
-    ],
-}
-
 
 def session(path: str, threads: int = 1):
     """An onnxruntime ``InferenceSession`` of ``path`` (CPU, ``threads`` intra-op threads)."""
@@ -73,6 +62,10 @@ class NeuralBRDF(BRDF):
 
     name = "neural"
     energy_conserving = False
+    params = (
+        Param("path", "string", "the fit's .onnx file"),
+        Param("threads", "int", "onnxruntime intra-op threads for one eval call", "", 1, MAX_THREADS, 1),
+    )
 
     def __init__(self, path, threads: int = 1):
         self.path = os.fspath(path)
@@ -144,17 +137,7 @@ class NeuralBRDF(BRDF):
 
 
 def from_spec(spec: dict) -> NeuralBRDF:
-    for key in spec:
-        if key not in KEYS:
-            raise ValueError(f"neural.{key}: unknown parameter (accepted: {', '.join(KEYS[1:])})")
-    if "path" not in spec:
-        raise ValueError("neural.path: missing required parameter (the fit's .onnx file)")
-    path = spec["path"]
-    if not isinstance(path, str):
-        raise ValueError(f"neural.path: expected a string, got {type(path).__name__}")
-    threads = spec.get("threads", 1)
-    if isinstance(threads, bool) or not isinstance(threads, int) or not 1 <= threads <= MAX_THREADS:
-        raise ValueError(f"neural.threads: expected an integer in [1, {MAX_THREADS}], got {threads!r}")
-    brdf = NeuralBRDF(path, threads=threads)
-    brdf.spec = {"model": "neural", "path": path, "threads": threads}
+    values = check_spec("neural", NeuralBRDF.params, spec)
+    brdf = NeuralBRDF(values["path"], threads=values["threads"])
+    brdf.spec = {"model": "neural", **values}
     return brdf
