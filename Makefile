@@ -39,7 +39,7 @@ bench: $(TEST_STAMP)
 clean: clean-cache
 	rm -rf $(VENV) build *.egg-info
 
-# numba's cache (cache=True) checks only the file of the compiled function itself: after
-# editing a kernel helper that another module inlines, drop the cache
+# compiled kernels: one folder per version of the kernel sources (brdf/kernel_cache.py)
 clean-cache:
+	rm -rf brdf/__pycache__/brdf-kernels-*
 	find brdf -name '*.nbi' -delete -o -name '*.nbc' -delete
