@@ -171,3 +171,33 @@ def test_usage_errors_exit_2(tmp_path, capsys, argv, match):
     assert main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("brdf: error:") and match in err[0]
+
+
+_SCRIPT_CHECK = r"""
+import json, subprocess, sys
+from importlib.metadata import entry_points
+(ep,) = [e for e in entry_points(group="console_scripts") if e.name == "brdf"]
+main = ep.load()
+codes = {}
+for argv in (["--help"], ["bake", "--help"], ["info", "--help"], ["fit", "--help"], ["serve", "--help"]):
+    try:
+        main(argv)
+    except SystemExit as e:
+        codes[" ".join(argv)] = e.code
+print(json.dumps({"value": ep.value, "codes": codes, "torch": "torch" in sys.modules}))
+"""
+
+
+def test_the_console_script_and_its_commands_answer_help():
+    """The installed ``brdf`` entry point: every command's --help exits 0, and neither
+    --help imports torch (needed only to train)."""
+    import subprocess
+
+    out = subprocess.run([sys.executable, "-c", _SCRIPT_CHECK], capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr
+    got = json.loads(out.stdout.splitlines()[-1])
+    assert got["value"] == "brdf.service.cli:main"
+    assert set(got["codes"].values()) == {0} and len(got["codes"]) == 5
+    assert not got["torch"]
+    for command in ("bake", "info", "fit", "serve"):
+        assert command in out.stdout
