@@ -357,3 +357,23 @@ def test_resample_table_to_another_grid():
     assert np.all(out.values[:, :10, :, :] >= 0)
     same = tabulate.bake(src, shape=(30, 30, 60), error_pairs=0)
     assert np.array_equal(same.values, src.values)
+
+
+@pytest.mark.parametrize("module", ["nbrdf", "onnx_model"])
+def test_parameter_tables_of_the_neural_models_list_their_definitions(module):
+    """The module docstring's table has one row per Param: its name first, its range as
+    ``[lo, hi]`` where it has one, and its default (``--`` for none) last."""
+    import importlib
+
+    mod = importlib.import_module(f"brdf.tabulate.neural.{module}")
+    (cls,) = [c for c in vars(mod).values() if isinstance(c, type) and "params" in vars(c)]
+    lines = mod.__doc__.splitlines()
+    borders = [i for i, line in enumerate(lines) if line.startswith("====")]
+    assert len(borders) >= 3 and lines[borders[0] + 1].split() == ["name", "meaning", "unit", "range", "default"]
+    rows = {line.split()[0]: line.split() for line in lines[borders[1] + 1:borders[2]]}
+    assert set(rows) == {p.name for p in cls.params}
+    for p in cls.params:
+        row = " ".join(rows[p.name])
+        assert rows[p.name][-1] == ("--" if p.default is None else str(p.default)), row
+        if p.kind in ("int", "float"):
+            assert f"[{p.lo:g}, {p.hi:g}]" in row, row

@@ -3,11 +3,11 @@
 
 Parameters
 ----------
-========  ==============================================  ====  ==========================  =======
-name      meaning                                         unit  range                       default
-========  ==============================================  ====  ==========================  =======
-material  which fitted MERL material (see ``MATERIALS``)  --    one of the 12 shipped fits  --
-========  ==============================================  ====  ==========================  =======
+========  ==========================  ====  =================  =======
+name      meaning                     unit  range              default
+========  ==========================  ====  =================  =======
+material  which fitted MERL material  --    see ``MATERIALS``  --
+========  ==========================  ====  =================  =======
 
 Each fit is a 6-21-21-3 MLP (:mod:`.network`: its formula, and why the float32 weights
 are evaluated in float64) of the Rusinkiewicz angles of (wi, wo), phi_d folded into

@@ -2,12 +2,12 @@
 
 Parameters
 ----------
-=======  ===============================================  ====  =========  =======
-name     meaning                                          unit  range      default
-=======  ===============================================  ====  =========  =======
-path     the fit's .onnx file                             --    a file     --
-threads  onnxruntime intra-op threads for one eval call   --    1 .. 64    1
-=======  ===============================================  ====  =========  =======
+=======  ==============================================  ====  =======  =======
+name     meaning                                         unit  range    default
+=======  ==============================================  ====  =======  =======
+path     the fit's .onnx file                            --    --       --
+threads  onnxruntime intra-op threads for one eval call  --    [1, 64]  1
+=======  ==============================================  ====  =======  =======
 
 ``{"model": "neural", "path": "x.onnx", "threads": 2}``. ``eval`` runs the file's own
 graph (coordinate transform included) on float32 unit directions; the base class
