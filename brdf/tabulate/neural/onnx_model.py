@@ -38,8 +38,7 @@ MAX_THREADS = 64
 DESCRIPTION = "Neural fit in an ONNX file (inputs wi, wo), run with onnxruntime, 1/sr"
 #: grid of the table baked for sampling
 SAMPLING_SHAPE = (90, 90, 180)
-#: rows per onnxruntime call: 2^16 keeps the layers' activations in cache (measured ~25 %
-#: faster per core than one call of 10^6 rows)
+#: rows per onnxruntime call: 2^16 keeps the layers' activations in cache
 _CHUNK = 1 << 16
 
 def session(path: str, threads: int = 1):
