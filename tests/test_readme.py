@@ -15,18 +15,19 @@ limit (:data:`BLOCK_SECONDS`).
 
 Skipped, each with its reason: a sh block that calls ``curl`` where curl is not installed;
 ``brdf fit`` (and a block reading the file a skipped fit would have written) without
-PyTorch (the ``train`` extra); a block using ``eval_pdf`` over HTTP while the service does
-not serve ``POST /v1/materials/{id}/eval_pdf`` or the client has no ``eval_pdf``.
+PyTorch (the ``train`` extra).
 """
 
 from __future__ import annotations
 
 import importlib.util
+import json
 import os
 import re
 import shutil
 import subprocess
 import sys
+import urllib.request
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -40,8 +41,9 @@ README = ROOT / "README.md"
 README_URL = "http://127.0.0.1:8000"
 #: fence info strings and whether their blocks run
 RUN_KINDS = {"python": True, "sh": True, "text": False}
-#: most seconds one block may take (first use may compile kernels and bake a table)
-BLOCK_SECONDS = 300
+#: most seconds one block may take: the first use of a kernel compiles it when numba's
+#: cache is cold (a fresh clone), which on a loaded 2-core machine has taken minutes
+BLOCK_SECONDS = 600
 TOKEN = "readme-test-token"
 
 pytestmark = pytest.mark.timeout(BLOCK_SECONDS + 120)
@@ -113,37 +115,15 @@ def workdir(tmp_path_factory):
 
 def test_routes_are_in_the_readme(server):
     """Every route the service publishes is named in the README (``{material_id}`` as ``{id}``)."""
-    paths = _served_paths(server.url)
+    with urllib.request.urlopen(server.url + "/openapi.json", timeout=30) as r:
+        paths = json.load(r)["paths"]
     text = README.read_text(encoding="utf-8")
-    missing = []
-    for path in paths:
-        short = path.replace("{material_id}", "{id}")
-        last = short.rsplit("/", 1)[-1]
-        if short not in text and f"/{last}`" not in text:
-            missing.append(path)
+    missing = [p for p in paths if p.replace("{material_id}", "{id}") not in text]
     assert not missing, f"routes not in README.md: {missing}"
 
 
-def _served_paths(url: str) -> set[str]:
-    import json
-    import urllib.request
-
-    with urllib.request.urlopen(url + "/openapi.json", timeout=30) as r:
-        return set(json.load(r)["paths"])
-
-
-EVAL_PDF_ROUTE = "/v1/materials/{material_id}/eval_pdf"
-
-
-def _skip_reason(block: Block, served: set[str]) -> str | None:
+def _skip_reason(block: Block) -> str | None:
     earlier = BLOCKS[:BLOCKS.index(block)]
-    if block.kind == "sh" and "/eval_pdf" in block.code and EVAL_PDF_ROUTE not in served:
-        return f"POST {EVAL_PDF_ROUTE} is not served yet"
-    if block.kind == "python" and ".eval_pdf(" in block.code and "brdf_client" in block.code:
-        import brdf_client
-
-        if not hasattr(brdf_client.Client, "eval_pdf"):
-            return "brdf_client.Client has no eval_pdf method yet"
     if block.kind == "sh" and re.search(r"\bcurl\b", block.code) and shutil.which("curl") is None:
         return "curl is not installed"
     no_torch = importlib.util.find_spec("torch") is None
@@ -156,7 +136,7 @@ def _skip_reason(block: Block, served: set[str]) -> str | None:
 
 @pytest.mark.parametrize("block", RUNNABLE, ids=[b.id for b in RUNNABLE])
 def test_block_runs(block: Block, server, workdir):
-    reason = _skip_reason(block, _served_paths(server.url))
+    reason = _skip_reason(block)
     if reason:
         pytest.skip(f"README.md line {block.line}: {reason}")
     code = block.code.replace(README_URL, server.url)
