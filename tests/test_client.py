@@ -48,6 +48,7 @@ def test_eval_pdf_sample_closed_forms(url, rng):
         s = c.sample("rgb", wo, rng.random((300, 3)))
         np.testing.assert_allclose(s.weight, np.tile(ALBEDO, (300, 1)), rtol=1e-6)
         np.testing.assert_allclose(s.pdf, s.wi[:, 2] / np.pi, rtol=1e-5)
+        assert c.eval("rgb", np.zeros((0, 3)), [0, 0, 1]).shape == (0, 3)  # an empty batch: one empty request
 
 
 def test_large_batches_are_split_and_joined_in_order(url, rng):

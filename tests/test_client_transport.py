@@ -168,6 +168,14 @@ def test_a_split_batch_is_sent_on_one_kept_alive_connection(script, rng):
     assert s.connections == 1 and len(s.requests) == 6
 
 
+def test_an_empty_batch_is_one_empty_request(script):
+    s, c = script((answer(np.zeros((0, 3)), 3), None, False))
+    with c:
+        f = c.eval("m", np.zeros((0, 3)), [0.0, 0.0, 1.0])
+    assert f.shape == (0, 3) and f.dtype == np.float32
+    assert fields(s.requests[0][0])[1]["content-length"] == "0" and s.requests[0][1] == b""
+
+
 def test_eval_pdf_is_one_request_per_span_and_splits_f_from_the_pdf(script, rng):
     """eval_pdf answers rows of C + 1 floats: f's C channels, then the pdf."""
     rows = [rng.random((2, 3)).astype("<f4"), rng.random((2, 3)).astype("<f4"), rng.random((1, 3)).astype("<f4")]

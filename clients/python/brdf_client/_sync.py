@@ -96,7 +96,7 @@ class Client:
                         ahead.append(wire.pack_span(a, b, *mine[j + 1], memory[(j + 1) % 2]))
 
                 def body(rows=rows, pack_next=pack_next):
-                    yield memoryview(rows).cast("B")  # no copy of ours
+                    yield wire.as_bytes(rows)  # no copy of ours
                     pack_next()  # resumed once httpx has written the rows, before the answer is read
 
                 if stop.is_set():

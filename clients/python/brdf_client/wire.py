@@ -66,6 +66,11 @@ def pack_span(a: np.ndarray, b: np.ndarray, start: int, stop: int, out: np.ndarr
     return rows
 
 
+def as_bytes(a: np.ndarray) -> memoryview:
+    """The bytes of a C-contiguous array, without a copy (zero rows included)."""
+    return memoryview(a.reshape(-1).view(np.uint8))
+
+
 def spans(n: int, size: int) -> list[tuple[int, int]]:
     """(start, stop) of the requests a batch of ``n`` rows is split into (one when empty)."""
     return [(s, min(s + size, n)) for s in range(0, n, size)] or [(0, 0)]
@@ -117,7 +122,7 @@ class Answer:
                 self.rows = np.empty((self.n, columns), dtype="<f4")
         if self.rows.shape[1] != columns:
             raise ProtocolError(f"answers of one batch disagree on their columns ({self.rows.shape[1]} and {columns})")
-        return memoryview(self.rows[start:stop]).cast("B")
+        return as_bytes(self.rows[start:stop])
 
 
 def finish(op: str, rows: np.ndarray):
