@@ -179,15 +179,15 @@ def test_an_empty_batch_is_one_empty_request(script):
 def test_eval_pdf_is_one_request_per_span_and_splits_f_from_the_pdf(script, rng):
     """eval_pdf answers rows of C + 1 floats: f's C channels, then the pdf."""
     rows = [rng.random((2, 3)).astype("<f4"), rng.random((2, 3)).astype("<f4"), rng.random((1, 3)).astype("<f4")]
-    s, _ = script(*[(answer(r, 2), None, False) for r in rows])
+    s, c = script(*[(answer(r, 2), None, False) for r in rows], chunk_rows=2, concurrency=1)
     wi, wo = rng.normal(size=(5, 3)), rng.normal(size=(5, 3))
-    with Client(f"http://127.0.0.1:{s.port}", chunk_rows=2, concurrency=1) as c:
+    with c:
         f, pdf = c.eval_pdf("m", wi, wo)
     whole = np.concatenate(rows)
     assert f.shape == (5, 2) and pdf.shape == (5,)
     np.testing.assert_array_equal(f, whole[:, :2])
     np.testing.assert_array_equal(pdf, whole[:, 2])
-    assert [fields(h)[0] for h, _ in s.requests] == ["POST /v1/materials/m/eval_pdf HTTP/1.1"] * 3
+    assert [fields(h)[0] for h, _ in s.requests] == ["POST /base/v1/materials/m/eval_pdf HTTP/1.1"] * 3
     assert b"".join(body for _, body in s.requests) == np.hstack([wi, wo]).astype("<f4").tobytes()
 
 
@@ -271,8 +271,8 @@ def test_an_answer_whose_http_message_is_whole_but_short_is_refused_and_its_conn
 def test_answers_that_are_not_http_are_protocol_errors(script, bad):
     """Malformed, conflicting or cut-short framing (what httpx refuses, raised as the
     client's ProtocolError once the retries are spent)."""
-    s, c = script((bad, None, True), (answer(PDF), None, False))
-    with Client(f"http://127.0.0.1:{s.port}", retries=0, timeout=5) as c:
+    s, c = script((bad, None, True), (answer(PDF), None, False), retries=0)
+    with c:
         with pytest.raises(ProtocolError):
             c.pdf("m", *ROWS)
         np.testing.assert_array_equal(c.pdf("m", *ROWS), [0.5, 0.25])
