@@ -143,7 +143,8 @@ def test_a_query_is_one_request_of_its_rows(script, rng):
 @pytest.mark.parametrize("piece", [None, 1, 7])
 def test_answers_framed_every_way_http_allows(script, piece):
     """By a length, by chunks with extensions and trailers, by the connection closing
-    (HTTP/1.0, or no length), after interim answers; ``Connection: close`` honoured."""
+    (HTTP/1.0, or no length), after interim answers, no body after 204; ``Connection:
+    close`` honoured."""
     chunked = np.array([0.5, 0.25], "<f4").tobytes()
     s, c = script(
         (answer(PDF, extra="Server: x\r\n"), piece, False),
@@ -153,11 +154,15 @@ def test_answers_framed_every_way_http_allows(script, piece):
         (answer(PDF, extra="Connection: close\r\n"), piece, True),
         (shaped("HTTP/1.0 200 OK\r\nX-Count: 2\r\nX-Channels: 1\r\n", chunked), piece, True),
         (shaped("HTTP/1.1 200 OK\r\nX-Count: 2\r\nX-Channels: 1\r\n", chunked), piece, True),
+        (answer(PDF), piece, False),
+        (b"HTTP/1.1 204 No Content\r\n\r\n", piece, False),  # a delete's answer: no body
         (answer(PDF), piece, False))
     with c:
         for _ in range(7):
             np.testing.assert_array_equal(c.pdf("m", *ROWS), [0.5, 0.25])
-    assert s.connections == 4  # a new one after each answer that closed its connection
+        c.delete("m")
+        np.testing.assert_array_equal(c.pdf("m", *ROWS), [0.5, 0.25])
+    assert s.connections == 4  # a new one after each answer that closed its connection, not after 204
 
 
 def test_a_split_batch_is_sent_on_one_kept_alive_connection(script, rng):
