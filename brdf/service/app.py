@@ -35,8 +35,9 @@ DESCRIPTION = """Evaluate, sample and tabulate BRDFs in batches.
   viewer, both pointing away from the surface; `eval` is f_r in 1/sr without the cosine
   (`?cosine=true` multiplies by cos theta_i).
 * Query bodies are JSON or `application/octet-stream` little-endian float32 rows
-  (eval/pdf: `wi.xyz, wo.xyz`; sample: `wo.xyz, u0, u1, u2`); binary answers carry
-  `X-Count` and `X-Channels`.
+  (eval, pdf, eval_pdf: `wi.xyz, wo.xyz`; sample: `wo.xyz, u0, u1, u2`); binary answers
+  carry `X-Count` and `X-Channels` (eval: N x C, pdf: N x 1, eval_pdf: N x (C + 1) with f
+  then pdf, sample: N x (3 + 1 + C)).
 * Directions below the horizon, of zero length, or with a NaN/Inf component are invalid:
   f = 0 and pdf = 0, and a sample from them has pdf 0 and weight 0. Nothing answers NaN.
 * Errors are 4xx with `{"detail": ...}`; writes need `Authorization: Bearer <token>`.

@@ -23,6 +23,11 @@ import tempfile
 
 from brdf.tabulate import cli as table_cli
 
+#: seconds uvicorn waits for a worker to answer its health check before restarting it:
+#: compiling a large kernel holds the GIL for seconds on a busy machine, and uvicorn's
+#: default of 5 s restarted workers that were preparing their start-up scene
+WORKER_HEALTHCHECK_S = 60
+
 
 def _serve(args) -> int:
     from . import metrics
@@ -59,8 +64,8 @@ def _run(overrides: dict) -> int:
     try:
         # uvicorn's own worker processes share its listening socket (see the module docstring)
         uvicorn.run("brdf.service.app:create_app", factory=True, host=settings.host, port=settings.port,
-                    workers=settings.workers, log_level=settings.log_level, access_log=False,
-                    log_config=log_config(settings.log_level))
+                    workers=settings.workers, timeout_worker_healthcheck=WORKER_HEALTHCHECK_S,
+                    log_level=settings.log_level, access_log=False, log_config=log_config(settings.log_level))
     finally:
         if scratch is not None:
             shutil.rmtree(scratch, ignore_errors=True)

@@ -6,22 +6,20 @@ Idle thread pools that sleep instead of spinning
 numba's OpenMP threads (libgomp) and numpy's OpenBLAS threads busy-wait after each
 parallel call, for milliseconds (OpenMP) to about a hundred milliseconds (OpenBLAS, after
 the matrix products of a bake). In a server whose workers, event loop and clients share
-a few cores, that spinning takes the cores from whoever has work: measured here, a
-single-pair request's p50 went from 0.7 to 0.2 ms and the first table lookups after a
-bake ran at half speed. Both libraries read these variables when they load, so
-:func:`quiet_idle_threads` must run before numpy is imported; a value already set in the
-environment is kept.
+a few cores, that spinning takes the cores from whoever has work: single-pair requests
+wait for it and table lookups after a bake run slower. Both libraries read these variables
+when they load, so :func:`quiet_idle_threads` must run before numpy is imported; a value
+already set in the environment is kept.
 
 Freed memory kept for the next request
 --------------------------------------
 A 65,536-pair request allocates about 10 MB of arrays and frees them again. glibc returns
 freed blocks of that size to the kernel (mmap / heap trimming), so the next request pays
-a page fault per 4 KiB page it touches: measured here, that doubled the server-side time
-of a Lambertian batch (7.2 against 3.6 ms). :func:`keep_freed_memory` raises glibc's mmap
-and trim thresholds (``mallopt``: blocks up to 64 MiB come from the heap, and up to
-128 MiB of freed heap is kept) so that the blocks are reused. The cost is resident
-memory: a server that has baked a 3-material start-up scene holds 431 MiB instead of
-316 (576 MiB with thresholds of 256 MiB / 1 GiB).
+a page fault per 4 KiB page it touches, which for a cheap model costs as much as the
+model's work. :func:`keep_freed_memory` raises glibc's mmap and trim thresholds
+(``mallopt``: blocks up to 64 MiB come from the heap, and up to 128 MiB of freed heap is
+kept) so that the blocks are reused. The cost is resident memory: up to the trim threshold
+of freed heap stays with each worker.
 """
 
 from __future__ import annotations
