@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from brdf import models
+from brdf.models.halfdiff import to_halfdiff
 from brdf.tabulate.neural.nbrdf import MATERIALS, load_weights
 from network_reference import float32_error_bound, network_lipschitz, reference_eval
 
@@ -101,7 +102,11 @@ def test_all_materials_reciprocal_and_finite():
         b = models.from_spec({"model": "nbrdf", "material": m})
         f = b.eval(v[0], v[1])
         assert np.all(np.isfinite(f)) and np.all(f >= 0) and f.max() > 0
-        assert np.allclose(f, b.eval(v[1], v[0]), rtol=1e-5, atol=1e-7)
+        # float64: the swapped pair reaches the net with inputs that differ by rounding, a
+        # few ulps / sin theta_h (the azimuth of h), which the net's Lipschitz bound scales
+        theta_h = to_halfdiff(v[0], v[1])[0][:, None]
+        rtol = np.expm1(network_lipschitz(load_weights(m)) * 64 * 2.0 ** -53 * (1 + 1 / np.sin(theta_h)))
+        assert np.all(np.abs(f - b.eval(v[1], v[0])) <= rtol * f)
 
 
 @pytest.mark.parametrize("spec,match", [
