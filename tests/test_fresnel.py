@@ -1,4 +1,4 @@
-"""Fresnel reflectance (models.fresnel) against independent references.
+"""Fresnel reflectance (brdf.models.fresnel, compiled) against independent references.
 
 * a slow scalar reference written from the Fresnel equations with ``cmath``: s- and
   p-polarised amplitudes from Snell's law, the root of cos(theta_t) picked so that the
@@ -6,7 +6,8 @@
 * the closed form at normal incidence;
 * the real-arithmetic form for absorbing media in terms of a^2, b^2 (as in Born & Wolf,
   Principles of Optics, ch. 14), written separately;
-* Cook & Torrance's real-index form for k = 0.
+* Cook & Torrance's real-index form for k = 0;
+* the numpy formulas of ``tests/reference_fresnel.py`` over whole arrays.
 """
 
 import cmath
@@ -16,7 +17,9 @@ import warnings
 import numpy as np
 import pytest
 
+import reference_fresnel as ref
 from brdf.models import fresnel as fr
+from brdf.models import optics
 
 
 def reflectance_ref(cos_i: float, n: complex) -> float:
@@ -82,7 +85,7 @@ def test_normal_incidence_closed_form(rng):
 @pytest.mark.parametrize("eta", [1.0 + 1e-9, 1.0001, 1.33, 1.5, 2.42, 4.0, 10.0, 100.0])
 def test_exact_equals_cook_torrance_for_real_index(eta):
     c = np.linspace(0.0, 1.0, 1001)
-    np.testing.assert_allclose(fr.conductor(c, [eta], [0.0]), fr.dielectric_cook_torrance(c, [eta]),
+    np.testing.assert_allclose(fr.conductor(c, [eta], [0.0]), fr.dielectric(c, [eta]),
                                rtol=1e-10, atol=1e-14)
 
 
@@ -110,7 +113,7 @@ def test_total_internal_reflection(eta):
     tir = c < c_crit - 1e-9
     np.testing.assert_allclose(f[tir], 1.0, atol=1e-12)
     assert np.all(f[c > c_crit + 1e-3] < 1.0)
-    np.testing.assert_allclose(f, fr.dielectric_cook_torrance(c, [eta])[:, 0], atol=1e-12)
+    np.testing.assert_allclose(f, fr.dielectric(c, [eta])[:, 0], atol=1e-12)
 
 
 def test_no_floating_point_warnings(rng):
@@ -119,7 +122,7 @@ def test_no_floating_point_warnings(rng):
     c = np.r_[0.0, 1e-300, 1e-12, 1.0, -1.0, 2.0, rng.random(100)]
     with warnings.catch_warnings(), np.errstate(divide="raise", invalid="raise", over="raise"):
         warnings.simplefilter("error")
-        for f in (fr.conductor(c, n, k), fr.dielectric_cook_torrance(c, n), fr.schlick(c, fr.normal_incidence(n, k))):
+        for f in (fr.conductor(c, n, k), fr.dielectric(c, n), fr.schlick(c, fr.normal_incidence(n, k))):
             assert np.all(np.isfinite(f))
 
 
@@ -128,3 +131,25 @@ def test_schlick_end_points():
     s = fr.schlick(np.array([0.0, 1.0]), f0)
     np.testing.assert_allclose(s[0], 1.0)
     np.testing.assert_allclose(s[1], f0)
+
+
+# -- the compiled formulas against the numpy references -------------------------------------
+COS_EDGES = np.r_[0.0, 5e-324, 1e-300, 1e-12, 1e-6, 0.5, 1 - 1e-16, 1.0, -1.0, 2.0, np.nan, np.inf, -np.inf]
+
+
+def test_compiled_formulas_equal_the_numpy_references(rng):
+    eta = np.r_[[n for n, _ in INDICES], rng.uniform(1e-3, 100.0, 40)]
+    k = np.r_[[kk for _, kk in INDICES], np.where(rng.random(40) < 0.3, 0.0, rng.uniform(0.0, 100.0, 40))]
+    c = np.r_[COS_EDGES, rng.random(500)]
+    np.testing.assert_allclose(fr.conductor(c, eta, k), ref.conductor(c, eta, k), rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(fr.dielectric(c, eta), ref.dielectric_cook_torrance(c, eta), rtol=1e-12, atol=1e-15)
+    f0 = fr.normal_incidence(eta, k)
+    np.testing.assert_allclose(fr.schlick(c, f0), ref.schlick(np.nan_to_num(c, nan=0.0), f0), rtol=1e-13, atol=1e-15)
+    f = optics.Fresnel(eta=eta, k=k)
+    np.testing.assert_allclose(f(c), ref.exact(c, eta, k), rtol=1e-12, atol=1e-15)
+
+
+def test_table_mode_interpolates_linearly(rng):
+    tab = rng.random((17, 3))
+    c = np.r_[COS_EDGES, rng.random(300), np.linspace(0, 1, 17)]
+    np.testing.assert_allclose(optics.Fresnel(table=tab)(c), ref.table(c, tab), rtol=1e-14, atol=1e-15)

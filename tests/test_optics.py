@@ -23,7 +23,7 @@ DIELECTRICS = ["N-BK7", "SiO2", "H2O", "Al2O3", "C", "TiO2", "Si3N4"]
 
 def _csv(*parts):
     """A package data file read independently of models.optics (header lines skipped)."""
-    path = resources.files("models").joinpath("data", *parts)
+    path = resources.files("brdf.models").joinpath("data", *parts)
     lines = path.read_text(encoding="utf-8").splitlines()
     header = next(i for i, line in enumerate(lines) if not line.startswith("#"))
     return np.loadtxt(lines[header + 1:], delimiter=",", ndmin=2)
@@ -263,7 +263,7 @@ def test_table_interpolation_and_kernel_data():
 
 
 def test_import_reads_no_data():
-    code = ("import models.optics as o; "
+    code = ("import brdf.models.optics as o; "
             "print(o._catalogue.cache_info().currsize, o._cie.cache_info().currsize)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["0", "0"]

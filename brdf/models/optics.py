@@ -7,8 +7,9 @@ See :func:`list_materials` and :func:`index_at`.
 
 Two ways to turn them into a Fresnel term (:class:`Fresnel`):
 
-* **exact** -- per channel indices ``eta``, ``k`` (C,), evaluated with the exact complex
-  Fresnel equations (:func:`brdf.models.fresnel.conductor`). Used for explicit numbers and for
+* **exact** -- per channel indices ``eta``, ``k`` (C,), evaluated with the exact Fresnel
+  equations (:func:`brdf.models.kernels.fresnel.reflectance`: dielectric where k = 0,
+  conductor otherwise). Used for explicit numbers and for
   spectral output (one channel per requested wavelength, n and k interpolated there).
 * **table** -- ``table`` (M, C) over cos theta = linspace(0, 1, M), interpolated linearly.
   Used for RGB output: the spectral reflectance is reduced to linear sRGB once per material
@@ -49,9 +50,10 @@ from importlib import resources
 import numpy as np
 
 from . import fresnel as _fr
+from .kernels.fresnel import EXACT, TABLE, no_table
 
-#: kernel modes returned by :meth:`Fresnel.kernel_data`
-EXACT, TABLE = 0, 1
+#: kernel modes returned by :meth:`Fresnel.kernel_data` (``EXACT``, ``TABLE``) are those of
+#: :func:`brdf.models.kernels.fresnel.reflectance`
 
 #: wavelength span (nm) of the RGB reduction, on the 1 nm grid of the CIE tables
 SPECTRAL_RANGE = (360.0, 830.0)
@@ -113,15 +115,7 @@ class Fresnel:
         return TABLE if self.table is not None else EXACT
 
     def __call__(self, cos_theta) -> np.ndarray:
-        c = np.atleast_1d(np.asarray(cos_theta, dtype=np.float64))
-        c = np.clip(np.where(np.isnan(c), 0.0, c), 0.0, 1.0)
-        if self.table is None:
-            return _fr.conductor(c, self.eta, self.k)
-        m = self.table.shape[0] - 1
-        x = c * m
-        i = np.minimum(x.astype(np.int64), m - 1)
-        t = (x - i)[:, None]
-        return self.table[i] * (1.0 - t) + self.table[i + 1] * t
+        return _fr.reflectance(cos_theta, *self.kernel_data())
 
     @property
     def f0(self) -> np.ndarray:
@@ -135,10 +129,9 @@ class Fresnel:
         of the right dtype and channel count (zeros; the dummy table has M = 2). All are
         C-contiguous float64.
         """
-        c = self.channels
         if self.table is not None:
-            return TABLE, np.zeros(c), np.zeros(c), self.table
-        return EXACT, self.eta, self.k, np.zeros((2, c))
+            return TABLE, np.zeros(self.channels), np.zeros(self.channels), self.table
+        return EXACT, self.eta, self.k, no_table(self.channels)
 
     def __repr__(self) -> str:
         kind = f"table {self.table.shape}" if self.table is not None else "exact"
@@ -332,12 +325,13 @@ def index_on_spectral_grid(name: str):
 def rgb_table(name: str, size: int = TABLE_SIZE) -> np.ndarray:
     """Fresnel reflectance of a named material reduced to linear sRGB, (size, 3), read-only.
 
-    Row j is F_rgb(cos theta = j / (size - 1)): the exact complex Fresnel reflectance at each
-    wavelength of the 1 nm grid, reduced with :func:`reduce_to_rgb`, clipped to [0, 1].
+    Row j is F_rgb(cos theta = j / (size - 1)): the exact Fresnel reflectance at each
+    wavelength of the 1 nm grid, reduced with :func:`reduce_to_rgb`, clipped to [0, 1]
+    (baking-time float64: the compiled formula, reduced once per material by numpy).
     """
     n, k = index_on_spectral_grid(name)
     cos = np.linspace(0.0, 1.0, size)
-    table = np.clip(reduce_to_rgb(_fr.conductor(cos, n, k)), 0.0, 1.0)
+    table = np.clip(reduce_to_rgb(_fr.reflectance(cos, EXACT, n, k, no_table(n.size))), 0.0, 1.0)
     table.setflags(write=False)
     return table
 
