@@ -1,4 +1,5 @@
-"""Microfacet math (models.microfacet) against quadrature and closed forms."""
+"""The microfacet distributions (brdf.models.microfacet, compiled) against quadrature,
+closed forms, scipy and the numpy references of ``tests/reference_microfacet.py``."""
 
 from __future__ import annotations
 
@@ -10,12 +11,17 @@ import numpy as np
 import pytest
 from scipy import integrate, special
 
-from brdf.models import microfacet as mf
+import reference_microfacet as ref
 from brdf.models.base import Sample
 from brdf.models.kernels import special as ksp
+from brdf.models.microfacet import SMITH, MicrofacetDistribution, gaussian_table
 
 sys.path.insert(0, str(Path(__file__).parent))
 import chi2  # noqa: E402
+
+
+def _dist(name, ax, ay=None):
+    return MicrofacetDistribution(name, ax, ay)
 
 ALPHAS = [(0.3, 0.3), (1.0, 1.0), (0.05, 0.05), (1e-3, 1e-3), (1e-4, 1e-4), (0.1, 0.6), (1e-3, 0.5)]
 _GLX, _GLW = np.polynomial.legendre.leggauss(32)
@@ -53,10 +59,11 @@ def _hemisphere_integral(fn, ax, ay, epsrel=1e-10):
     return float(val.sum())
 
 
-@pytest.mark.parametrize("dist", mf.DISTRIBUTIONS)
+@pytest.mark.parametrize("dist", SMITH)
 @pytest.mark.parametrize("ax,ay", ALPHAS)
 def test_D_is_normalised(dist, ax, ay):
-    val = _hemisphere_integral(lambda m: mf.D(dist, m, ax, ay) * m[:, 2], ax, ay)
+    d = _dist(dist, ax, ay)
+    val = _hemisphere_integral(lambda m: d.D(m) * m[:, 2], ax, ay)
     assert val == pytest.approx(1.0, abs=1e-8)
 
 
@@ -65,14 +72,14 @@ def _dir(theta_deg, phi_deg):
     return np.array([[math.sin(t) * math.cos(p), math.sin(t) * math.sin(p), math.cos(t)]])
 
 
-@pytest.mark.parametrize("dist", mf.DISTRIBUTIONS)
+@pytest.mark.parametrize("dist", SMITH)
 @pytest.mark.parametrize("ax,ay", [(0.3, 0.3), (0.1, 0.6)])
 @pytest.mark.parametrize("theta,phi", [(0, 0), (70, 100), (89, 60)])
 def test_visible_normals_integrate_to_one(dist, ax, ay, theta, phi):
     """Smith: G1(wo) = cos theta_o / int max(0, wo.wm) D(wm) dwm, i.e. int D_wo = 1."""
     wo = _dir(theta, phi)
-    val = _hemisphere_integral(
-        lambda m: mf.D_visible(dist, np.broadcast_to(wo, m.shape), m, ax, ay), ax, ay, epsrel=1e-6)
+    d = _dist(dist, ax, ay)
+    val = _hemisphere_integral(lambda m: d.pdf(wo, m), ax, ay, epsrel=1e-6)
     assert val == pytest.approx(1.0, abs=2e-4)
 
 
@@ -92,13 +99,16 @@ def test_G1_closed_forms(ax, ay, rng):
         a = 1.0 / at if at > 0 else math.inf
         lam_b.append(0.0 if a == math.inf else
                      (special.erf(a) - 1.0) / 2.0 + math.exp(-a * a) / (2.0 * a * math.sqrt(math.pi)))
-    np.testing.assert_allclose(mf.G1("ggx", w, ax, ay), g_ggx, rtol=1e-13)
-    np.testing.assert_allclose(1.0 / (1.0 + mf.Lambda("ggx", w, ax, ay)), g_ggx, rtol=1e-13)
-    np.testing.assert_allclose(mf.Lambda("beckmann", w, ax, ay), lam_b, rtol=1e-9, atol=1e-15)
-    np.testing.assert_allclose(mf.G1("beckmann", w, ax, ay), 1.0 / (1.0 + np.array(lam_b)), rtol=1e-13)
+    ggx, beck = _dist("ggx", ax, ay), _dist("beckmann", ax, ay)
+    np.testing.assert_allclose(ggx.G1(w), g_ggx, rtol=1e-13)
+    np.testing.assert_allclose(1.0 / (1.0 + ggx.Lambda(w)), g_ggx, rtol=1e-13)
+    np.testing.assert_allclose(beck.Lambda(w), lam_b, rtol=1e-9, atol=1e-15)
+    np.testing.assert_allclose(beck.G1(w), 1.0 / (1.0 + np.array(lam_b)), rtol=1e-13)
+    np.testing.assert_allclose(ggx.G(w, w[::-1]), ggx.G1(w) * ggx.G1(w[::-1]), rtol=1e-15)
     # below the horizon nothing is visible
     below = w * np.array([1, 1, -1])
-    assert np.all(mf.G1("ggx", below, ax, ay) == 0) and np.all(mf.G1("beckmann", below, ax, ay) == 0)
+    assert np.all(ggx.G1(below) == 0) and np.all(beck.G1(below) == 0)
+    assert np.all(ggx.Lambda(below) == np.inf)
 
 
 def test_special_functions_against_scipy(rng):
@@ -127,16 +137,14 @@ class _VisibleNormals:
     """sample/pdf pair exposing wm ~ D_wo to the chi-square harness."""
 
     def __init__(self, dist, ax, ay):
-        self.dist, self.ax, self.ay = dist, ax, ay
+        self.d = _dist(dist, ax, ay)
 
     def sample(self, wo, u):
-        wm = mf.sample_visible(self.dist, wo, u[:, 1:], self.ax, self.ay)
-        pdf = mf.visible_pdf(self.dist, wo, wm, self.ax, self.ay)
-        return Sample(wm, pdf, np.zeros((wo.shape[0], 1)))
+        wm = self.d.sample_wm(wo, u[:, 1:])
+        return Sample(wm, self.d.pdf(wo, wm), np.zeros((wo.shape[0], 1)))
 
     def pdf(self, wm, wo):
-        wm = np.atleast_2d(wm)
-        return mf.visible_pdf(self.dist, np.broadcast_to(wo, wm.shape), wm, self.ax, self.ay)
+        return self.d.pdf(wo, np.atleast_2d(wm))
 
 
 VNDF_CASES = [("ggx", 0.3, 0.3), ("ggx", 0.08, 0.5), ("beckmann", 0.3, 0.3), ("beckmann", 0.6, 0.08)]
@@ -159,8 +167,7 @@ def test_visible_normal_sampler_chi2(dist, ax, ay, theta, phi):
 @pytest.mark.parametrize("m", [1e-3, 0.05, 0.2, 0.6, 1.0])
 def test_half_vector_densities_are_normalised(m):
     """Each classic D, with the m mapping documented, satisfies int D cos b dh = 1."""
-    gauss = mf.GaussianLobe(m)
-    e = mf.phong_exponent(m)
+    gauss, tr, phong, beck = (_dist(name, m) for name in ("gaussian", "trowbridge-reitz", "phong", "beckmann"))
 
     def on_b(fn):
         def g(b):
@@ -169,8 +176,7 @@ def test_half_vector_densities_are_normalised(m):
         return g
 
     pts = [min(m, 1.5)]
-    for fn, ref in ((gauss.D, None), (lambda h: mf.trowbridge_reitz_D(h, m), None),
-                    (lambda h: mf.phong_D(h, e), None), (lambda h: mf.beckmann_iso_D(h, m), None)):
+    for fn in (gauss.D, tr.D, phong.D, beck.D):
         val = integrate.quad(on_b(fn), 0, math.pi / 2, points=pts, limit=400, epsabs=1e-13, epsrel=1e-11)[0]
         assert val == pytest.approx(1.0, abs=1e-8)
     # Gaussian: C from an independent quadrature of exp(-(b/m)^2) cos b sin b
@@ -184,7 +190,7 @@ def test_cook_torrance_D_is_quarter_pi_normalised_beckmann(rng):
     h[:, 2] = np.abs(h[:, 2])
     h /= np.linalg.norm(h, axis=1)[:, None]
     for m in (0.01, 0.2, 1.0):
-        np.testing.assert_allclose(mf.cook_torrance_D(h, m), np.pi / 4 * mf.beckmann_iso_D(h, m),
+        np.testing.assert_allclose(ref.cook_torrance_D(h, m), np.pi / 4 * _dist("beckmann", m).D(h),
                                    rtol=1e-11, atol=1e-300)
 
 
@@ -194,16 +200,8 @@ def test_half_vector_samplers_follow_D_cos(kind, m, rng):
     """The CDF of cos b of the h samplers matches 1 - int_0^b D cos dh by quadrature (KS)."""
     from scipy import stats
     u = rng.random((40_000, 2))
-    if kind == "beckmann":
-        h, D = mf.sample_beckmann_h(u, m), (lambda hh: mf.beckmann_iso_D(hh, m))
-    elif kind == "trowbridge-reitz":
-        h, D = mf.sample_trowbridge_reitz_h(u, m), (lambda hh: mf.trowbridge_reitz_D(hh, m))
-    elif kind == "phong":
-        e = mf.phong_exponent(m)
-        h, D = mf.sample_phong_h(u, e), (lambda hh: mf.phong_D(hh, e))
-    else:
-        g = mf.GaussianLobe(m)
-        h, D = g.sample_h(u), g.D
+    d = _dist(kind, m)
+    h, D = d.sample_normal(u), d.D
     assert np.allclose(np.linalg.norm(h, axis=1), 1.0) and np.all(h[:, 2] >= 0)
     b = np.arctan2(np.hypot(h[:, 0], h[:, 1]), h[:, 2])
 
@@ -242,3 +240,111 @@ def test_fast_slope_quantile_matches_exact_solver(p, rng):
                 a * special.erfc(-a) + np.exp(-a * a) / np.sqrt(np.pi))
     free = fast > -7.0
     np.testing.assert_allclose(c[free], u[free], rtol=0, atol=1e-11)
+
+
+# -- the compiled distributions against the numpy references ---------------------------------
+def _unit_rows(rng, n, up=True):
+    w = rng.normal(size=(n, 3))
+    if up:
+        w[:, 2] = np.abs(w[:, 2])
+    w = np.concatenate([w, [[0, 0, 1], [1, 0, 0], [0.6, 0.8, 1e-12], [1e-9, 0, 1], [0, 1, 1e-200], [0, 0, -1]]])
+    return w / np.linalg.norm(w, axis=1)[:, None]
+
+
+@pytest.mark.parametrize("dist", SMITH)
+@pytest.mark.parametrize("ax,ay", ALPHAS)
+def test_smith_distributions_equal_the_references(dist, ax, ay, rng):
+    d = _dist(dist, ax, ay)
+    w, m = _unit_rows(rng, 500), _unit_rows(rng, 500, up=False)
+    tol = 1e-11 if min(ax, ay) <= 1e-3 else 1e-12
+    # atol 1e-300: below the normal range (2.2e-308) floats have no relative precision left
+    np.testing.assert_allclose(d.D(m), ref.D(dist, m, ax, ay), rtol=tol, atol=1e-300)
+    # G1 is in [0, 1]; at w = (0, 1, 1e-200) the reference's tan^2 overflows to G1 = 0 where
+    # the runtime, written without tan, keeps 2 cos theta / (cos theta + alpha sin theta)
+    np.testing.assert_allclose(d.G1(w), ref.G1(dist, w, ax, ay), rtol=1e-13, atol=1e-15)
+    lam, lam_ref = d.Lambda(w), ref.Lambda(dist, w, ax, ay)
+    assert np.all(lam[np.isinf(lam_ref)] > 1e150)
+    fin = np.isfinite(lam_ref)
+    # Beckmann: Lambda < 2e-17 (a > 5.6) is 0 in the runtime, where 1 + Lambda rounds to 1
+    np.testing.assert_allclose(lam[fin], lam_ref[fin], rtol=1e-9, atol=2e-17)
+    # D_w is continuous at grazing w, where the reference's tan^2 overflows: take its value
+    # at cos theta = 1e-100 instead (the same to 1e-100 relative)
+    w_ref = w.copy()
+    w_ref[:, 2] = np.where((w[:, 2] > 0) & (w[:, 2] < 1e-100), 1e-100, w[:, 2])
+    np.testing.assert_allclose(d.pdf(w, m), ref.D_visible(dist, w_ref, m, ax, ay), rtol=tol, atol=1e-300)
+    np.testing.assert_allclose(d.pdf(w[:1], m), ref.D_visible(dist, np.broadcast_to(w[:1], m.shape), m, ax, ay),
+                               rtol=tol, atol=1e-300)
+    up = w[:, 2] > 0
+    u = rng.random((up.sum(), 2))
+    u[:3] = [[0.0, 0.0], [1 - 2**-53, 0.5], [0.5, 1 - 2**-53]]
+    got = d.sample_wm(w[up], u)
+    assert np.all(np.isfinite(got)) and np.all(got[:, 2] >= 0)
+    np.testing.assert_allclose(np.linalg.norm(got, axis=1), 1.0, atol=1e-14)
+    well = _conditioned(u)
+    np.testing.assert_allclose(got[well], ref.sample_visible(dist, w[up], u, ax, ay)[well], rtol=0, atol=1e-9)
+
+
+def _conditioned(u):
+    """Rows of uniforms away from 0 and 1: there the samplers' inverse CDFs (b ~ sqrt(u) at 0,
+    the tails at 1) have condition numbers beyond 1e6, and two inversions exact to 1e-16 in u
+    differ visibly in the direction (the CDFs themselves are checked at those u against
+    scipy in test_beckmann_slope_quantile_inverts_the_cdf and test_gaussian_quantile_inverts_the_cdf)."""
+    return np.all((u >= 1e-6) & (u <= 1.0 - 1e-6), axis=1)
+
+
+@pytest.mark.parametrize("kind,m", [("beckmann", 0.2), ("trowbridge-reitz", 0.3), ("phong", 0.1), ("phong", 1.0),
+                                    ("gaussian", 0.2), ("gaussian", 1.0), ("gaussian", 1e-3), ("beckmann", 1e-4)])
+def test_half_vector_distributions_equal_the_references(kind, m, rng):
+    d = _dist(kind, m)
+    h = _unit_rows(rng, 500, up=False)
+    u = np.concatenate([rng.random((3000, 2)), [[0.0, 0.0], [1 - 2**-53, 0.5], [1e-300, 0.25]]])
+    if kind == "beckmann":
+        D, hs = ref.beckmann_iso_D(h, m), ref.sample_beckmann_h(u, m)
+    elif kind == "trowbridge-reitz":
+        D, hs = ref.trowbridge_reitz_D(h, m), ref.sample_trowbridge_reitz_h(u, m)
+    elif kind == "phong":
+        e = ref.phong_exponent(m)
+        D, hs = ref.phong_D(h, e), ref.sample_phong_h(u, e)
+    else:
+        g = ref.GaussianLobe(m)
+        D, hs = g.D(h), g.sample_h(u)
+        assert d.C == pytest.approx(g.C, rel=1e-12)
+    np.testing.assert_allclose(d.D(h), D, rtol=1e-11 if m <= 1e-3 else 1e-12, atol=1e-300)
+    got = d.sample_normal(u)
+    assert np.all(np.isfinite(got)) and np.all(got[:, 2] >= 0)
+    np.testing.assert_allclose(np.linalg.norm(got, axis=1), 1.0, atol=1e-14)
+    well = _conditioned(u[:, :1])
+    np.testing.assert_allclose(got[well], hs[well], rtol=0, atol=1e-11)
+
+
+@pytest.mark.parametrize("m", [1e-4, 0.01, 0.2, 0.7, 1.0])
+def test_gaussian_quantile_inverts_the_cdf(m, rng):
+    """CDF(b(u)) = u, the CDF by scipy quadrature of exp(-(b/m)^2) cos b sin b."""
+    from brdf.models.kernels import distributions as kd
+    t = gaussian_table(m)
+    u = np.concatenate([rng.random(40), [0.0, 1e-9, 0.5, 1 - 1e-9]])
+    b = np.empty_like(u)
+    kd.gaussian_quantile_rows(u, t, b)
+    assert np.all(np.diff(b[np.argsort(u)]) >= 0) and b.min() >= 0 and b.max() <= min(np.pi / 2, 9 * m)
+
+    def g(x):
+        return math.exp(-(x / m) ** 2) * math.cos(x) * math.sin(x)
+
+    b_max = min(np.pi / 2, 9 * m)
+    total = integrate.quad(g, 0, b_max, points=[min(m, b_max)], limit=400, epsabs=0, epsrel=1e-13)[0]
+    cdf = np.array([integrate.quad(g, 0, x, points=[min(m, x)] if x > m else None, limit=400, epsabs=0,
+                                   epsrel=1e-13)[0] for x in b]) / total
+    np.testing.assert_allclose(cdf, u, rtol=0, atol=1e-12)
+
+
+def test_distribution_arguments_are_checked():
+    with pytest.raises(ValueError, match="one of"):
+        MicrofacetDistribution("cauchy", 0.1)
+    with pytest.raises(ValueError, match="isotropic"):
+        MicrofacetDistribution("phong", 0.1, 0.2)
+    with pytest.raises(ValueError, match="Smith"):
+        MicrofacetDistribution("gaussian", 0.1).Lambda([0, 0, 1])
+    with pytest.raises(ValueError, match="isotropic"):
+        MicrofacetDistribution("ggx", 0.1, 0.2).sample_normal([0.5, 0.5])
+    with pytest.raises(ValueError, match="rows"):
+        MicrofacetDistribution("ggx", 0.1).pdf(np.ones((2, 3)), np.ones((3, 3)))

@@ -1,5 +1,6 @@
 """microfacet / cook-torrance / blinn-torrance-sparrow against slow scalar references
-written from the papers, sampling consistency, and compiled kernels == numpy path."""
+written from the papers, sampling consistency, and the compiled kernels against the numpy
+references of ``tests/reference_microfacet.py`` (invalid rows, broadcasts, float32)."""
 
 from __future__ import annotations
 
@@ -10,9 +11,10 @@ import numpy as np
 import pytest
 from scipy import integrate
 
+import reference_empirical as harness
+import reference_microfacet as ref
 from brdf import models
 from brdf.models import optics
-from brdf.models.kernels import microfacet as kern
 
 CU = dict(eta=[0.27105, 0.67693, 1.31640], k=[3.60920, 2.62480, 2.29210])  # copper, explicit
 
@@ -142,11 +144,9 @@ MICROFACET_SPECS = [
 ]
 
 
-@pytest.mark.parametrize("backend", ["numba", "numpy"])
 @pytest.mark.parametrize("dist,rough", MICROFACET_SPECS)
-def test_microfacet_eval_matches_reference(dist, rough, backend, rng):
+def test_microfacet_eval_matches_reference(dist, rough, rng):
     b = models.from_spec({"model": "microfacet", "distribution": dist, **rough, **CU})
-    b.backend = backend
     ax = rough.get("alpha", rough.get("alpha_u"))
     ay = rough.get("alpha", rough.get("alpha_v"))
     wi, wo = _pairs(rng)
@@ -170,7 +170,7 @@ def test_cook_torrance_eval_matches_reference(ior, params, rng):
 
 def test_cook_torrance_specular_is_normalised_beckmann_over_four(rng):
     """ks D_CT G F / (pi (n.l)(n.v)) == ks D_Beckmann G F / (4 (n.l)(n.v)), D_B normalised."""
-    from brdf.models import microfacet as mf
+    mf = ref
     m = 0.25
     b = models.from_spec({"model": "cook-torrance", "ks": 1.0, "ka": 0.0, "rho": 0.0, "m": [m], "weights": [1.0], **CU})
     wi, wo = _pairs(rng)
@@ -213,11 +213,9 @@ SAMPLE_SPECS = [
 ]
 
 
-@pytest.mark.parametrize("backend", ["numba", "numpy"])
 @pytest.mark.parametrize("spec", SAMPLE_SPECS, ids=lambda s: f"{s['model']}-{s.get('distribution', '')}")
-def test_sample_weight_and_pdf_are_consistent(spec, backend, rng):
+def test_sample_weight_and_pdf_are_consistent(spec, rng):
     b = models.from_spec(spec)
-    b.backend = backend
     n = 4000
     wo = rng.normal(size=(n, 3))
     wo[:, 2] = np.abs(wo[:, 2])
@@ -232,7 +230,7 @@ def test_sample_weight_and_pdf_are_consistent(spec, backend, rng):
     np.testing.assert_allclose(b.pdf(s.wi[ok], wo[ok]), s.pdf[ok], rtol=1e-8)
 
 
-# -- compiled kernels == numpy path -----------------------------------------------------------
+# -- compiled kernels == numpy references ------------------------------------------------------
 def _adversarial_dirs(rng):
     special = np.array([
         [0, 0, 0], [np.nan, 0, 1], [0, np.inf, 1], [0, 0, -np.inf], [1e300, 1e300, 1e300],
@@ -254,35 +252,78 @@ def _close(a, b, tol=1e-12):
 def _same_directions(x, y):
     """Sampled wi agree where the sample succeeded (a failed wi is only a placeholder: at the
     rim of the GGX disk, u = 1 - 2^-53, it is the square root of a cancellation)."""
-    ok = y.pdf > 0
-    np.testing.assert_allclose(x.wi[ok], y.wi[ok], rtol=0, atol=1e-12)
-    np.testing.assert_allclose(np.linalg.norm(x.wi, axis=1), 1.0, atol=1e-12)
+    ok = y[1] > 0
+    np.testing.assert_allclose(x.wi[ok], y[0][ok], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(x.wi[ok], axis=1), 1.0, atol=1e-12)
 
 
-def _both(b, fn):
-    b.backend = "numba"
-    x = fn()
-    b.backend = "numpy"
-    y = fn()
-    b.backend = "numba"
-    return x, y
+def _against_reference(b, wi, wo, u, tol):
+    """eval, pdf, eval_pdf and sample of ``b`` against the numpy reference on the same rows."""
+    r = ref.of_brdf(b)
+    f, p = harness.brdf_pair(r, np.broadcast_to(wi, np.broadcast_shapes(wi.shape, wo.shape)),
+                             np.broadcast_to(wo, np.broadcast_shapes(wi.shape, wo.shape)))
+    _close(b.eval(wi, wo), f, tol)
+    _close(b.pdf(wi, wo), p, tol)
+    ef, ep = b.eval_pdf(wi, wo)
+    np.testing.assert_array_equal(ef, b.eval(wi, wo))
+    np.testing.assert_array_equal(ep, b.pdf(wi, wo))
+    if u is None:
+        return
+    shape = np.broadcast_shapes(wo.shape, u.shape)
+    s = b.sample(wo, u)
+    y = harness.brdf_sample(r, np.broadcast_to(wo, shape), np.broadcast_to(u, shape))
+    keep = _conditioned(b, np.broadcast_to(u, shape))
+    s = type(s)(s.wi[keep], s.pdf[keep], s.weight[keep])
+    y = tuple(a[keep] for a in y)
+    _same_directions(s, y)
+    _close(s.pdf, y[1], tol)
+    _close(s.weight, y[2], tol)
+
+
+def _conditioned(b, u):
+    """Rows whose sampled direction is a well-conditioned function of u. The Gaussian lobe's
+    inverse CDF (runtime: Chebyshev series; reference: Gauss-Legendre and Newton) has the
+    condition number 1 / p(theta_h), beyond 1e6 where u[:, 1] is within 1e-6 of 0 or 1:
+    there two inversions exact to 1e-16 in u differ visibly in theta_h (those rows are
+    checked against scipy's CDF by test_gaussian_quantile_inverts_the_cdf)."""
+    if b.name != "blinn-torrance-sparrow" or b.components[0].name != "gaussian":
+        return np.ones(u.shape[0], bool)
+    u1 = np.clip(np.nan_to_num(u[:, 1], nan=0.5), 0.0, 1.0)
+    return (u1 >= 1e-6) & (u1 <= 1.0 - 1e-6)
 
 
 KERNEL_SPECS = [
-    dict(distribution="ggx", alpha=0.3, **CU), dict(distribution="ggx", alpha_u=1e-4, alpha_v=1.0, eta=1.5),
-    dict(distribution="ggx", alpha=1e-4, eta=1.0001, k=0.0), dict(distribution="ggx", alpha=1.0, eta=1.5, k=100.0),
-    dict(distribution="beckmann", alpha=0.3, **CU), dict(distribution="beckmann", alpha_u=0.6, alpha_v=0.08, eta=0.5),
-    dict(distribution="beckmann", alpha=1e-4, ior="Cu"), dict(distribution="ggx", alpha=0.2, ior="Au"),
-    dict(distribution="ggx", alpha=0.2, ior="Cu", wavelengths=[450.0, 550.0, 650.0, 700.0]),
+    dict(model="microfacet", distribution="ggx", alpha=0.3, **CU),
+    dict(model="microfacet", distribution="ggx", alpha_u=1e-4, alpha_v=1.0, eta=1.5),
+    dict(model="microfacet", distribution="ggx", alpha=1e-4, eta=1.0001, k=0.0),
+    dict(model="microfacet", distribution="ggx", alpha=1.0, eta=1.5, k=100.0),
+    dict(model="microfacet", distribution="beckmann", alpha=0.3, **CU),
+    dict(model="microfacet", distribution="beckmann", alpha_u=0.6, alpha_v=0.08, eta=0.5),
+    dict(model="microfacet", distribution="beckmann", alpha=1e-4, ior="Cu"),
+    dict(model="microfacet", distribution="ggx", alpha=0.2, ior="Au"),
+    dict(model="microfacet", distribution="ggx", alpha=0.2, ior="Cu", wavelengths=[450.0, 550.0, 650.0, 700.0]),
+    dict(model="cook-torrance", ks=0.7, ka=0.1, rho=[0.2, 0.5, 0.8], m=[0.1, 0.5], weights=[0.5, 0.5], **CU),
+    dict(model="cook-torrance", ks=1.0, ka=0.0, rho=0.0, m=[1e-4, 1.0], weights=[0.3, 0.7], eta=1.5),
+    dict(model="cook-torrance", ior="Au"),
+    dict(model="blinn-torrance-sparrow", distribution="gaussian", m=0.3, ks=0.5, kd=0.4, eta=1.5),
+    dict(model="blinn-torrance-sparrow", distribution="gaussian", m=1e-3, ks=1.0, kd=0.0, ior="Cu"),
+    dict(model="blinn-torrance-sparrow", distribution="trowbridge-reitz", m=0.2, ks=1.0, kd=0.0, **CU),
+    dict(model="blinn-torrance-sparrow", distribution="phong", m=0.1, ks=0.8, kd=[0.1, 0.2, 0.3], ior="Au"),
+    dict(model="blinn-torrance-sparrow", distribution="phong", m=1.0, ks=1.0, kd=1.0, eta=1.0, k=0.0),
 ]
 
 
-@pytest.mark.parametrize("spec", KERNEL_SPECS, ids=str)
-def test_kernels_equal_numpy_path(spec, rng):
-    b = models.from_spec({"model": "microfacet", **spec})
+def _tolerance(b):
     # Near the peak of an alpha = 1e-4 lobe, a 1-ulp change of wi or wo changes D by ~1e-12
     # (h_x / alpha is a difference of nearly equal numbers): allow for that conditioning.
-    tol = 1e-11 if min(b.ax, b.ay) <= 1e-4 else 1e-12
+    m = min(b.ax, b.ay) if b.name == "microfacet" else float(np.min(b.m))
+    return 1e-11 if m <= 1e-3 else 1e-12
+
+
+@pytest.mark.parametrize("spec", KERNEL_SPECS, ids=str)
+def test_kernels_equal_numpy_references(spec, rng):
+    b = models.from_spec(spec)
+    tol = _tolerance(b)
     d = _adversarial_dirs(rng)
     wi = d
     wo = np.roll(d, 7, axis=0)
@@ -290,68 +331,56 @@ def test_kernels_equal_numpy_path(spec, rng):
     wi[30:250, 2] = np.abs(wi[30:250, 2])
     # some near-specular pairs
     wi[300:350] = wo[300:350] * np.array([-1, -1, 1]) + 1e-3 * rng.normal(size=(50, 3))
-    for x, y in (_both(b, lambda: b.eval(wi, wo)), _both(b, lambda: b.pdf(wi, wo))):
-        _close(x, y, tol)
-    # broadcasting a single row, non-contiguous and float32 input
-    _close(*_both(b, lambda: b.eval(wi, np.array([0.3, -0.2, 0.9]))), tol)
-    _close(*_both(b, lambda: b.pdf(np.asfortranarray(wi[::2]), wo[::2].astype(np.float32))), tol)
     u = rng.random((wo.shape[0], 3))
     u[:12] = [[0, 0, 0], [1, 1, 1], [0.5, 1 - 2**-53, 1 - 2**-53], [0.5, 0.0, 0.5], [np.nan, 0.5, 0.5],
               [0.5, np.inf, 0.5], [-3, 0.2, 0.3], [2, 0.9, 0.1], [0.1, 1e-300, 0.7], [0.9, 0.999999, 0.25],
               [0.2, 0.5, -np.inf], [0.3, 0.5, 2.0]]
-    x, y = _both(b, lambda: b.sample(wo, u))
-    _same_directions(x, y)
-    _close(x.pdf, y.pdf, tol)
-    _close(x.weight, y.weight, tol)
-    x, y = _both(b, lambda: b.sample(wo[5], u))
-    _same_directions(x, y)
-    _close(x.pdf, y.pdf, tol)
+    _against_reference(b, wi, wo, u, tol)
+    # broadcasting a single row, non-contiguous input
+    _against_reference(b, wi, np.array([[0.3, -0.2, 0.9]]), None, tol)
+    _against_reference(b, np.asfortranarray(wi[::2]), wo[::2], None, tol)
+    _against_reference(b, wi, wo, u[3:4], tol)
+    _against_reference(b, wo[5:6], wo, None, tol)
+    _against_reference(b, wi, wo[5:6], u, tol)
+    # float32 rows are read as their float64 copy
+    with np.errstate(over="ignore"):  # huge rows overflow to Inf: invalid either way
+        w32, o32 = wi.astype(np.float32), wo[::-1].astype(np.float32)
+    np.testing.assert_array_equal(b.eval(w32, o32), b.eval(w32.astype(np.float64), o32.astype(np.float64)))
+    w64, o64 = w32.astype(np.float64), o32.astype(np.float64)
+    np.testing.assert_array_equal(b.pdf(w32[::2], o32[::2]), b.pdf(w64[::2], o64[::2]))
+    f, p = b.eval_pdf(w32[:1], o32)
+    np.testing.assert_array_equal(f, b.eval(w64[:1], o64))
+    np.testing.assert_array_equal(p, b.pdf(w64[:1], o64))
 
 
-def test_empty_and_single_row_input():
-    b = models.from_spec({"model": "microfacet", "alpha": 0.3, **CU})
-    for backend in ("numba", "numpy"):
-        b.backend = backend
-        assert b.eval(np.zeros((0, 3)), [0, 0, 1]).shape == (0, 3)
-        assert b.pdf([0, 0, 1], np.zeros((0, 3))).shape == (0,)
-        s = b.sample(np.zeros((0, 3)), np.zeros((1, 3)))
-        assert s.wi.shape == (0, 3) and s.pdf.shape == (0,) and s.weight.shape == (0, 3)
-        assert b.eval([0, 0, 1], [0, 0, 1]).shape == (1, 3)
-        with pytest.raises(ValueError):
-            b.eval(np.ones((2, 3)), np.ones((3, 3)))
-        with pytest.raises(ValueError):
-            b.sample(np.ones((2, 3)), np.ones((3, 3)))
+@pytest.mark.parametrize("spec", KERNEL_SPECS[::3], ids=str)
+def test_empty_and_single_row_input(spec):
+    b = models.from_spec(spec)
+    c = b.channels
+    assert b.eval(np.zeros((0, 3)), [0, 0, 1]).shape == (0, c)
+    assert b.pdf([0, 0, 1], np.zeros((0, 3))).shape == (0,)
+    f, p = b.eval_pdf(np.zeros((0, 3)), [0, 0, 1])
+    assert f.shape == (0, c) and p.shape == (0,)
+    s = b.sample(np.zeros((0, 3)), np.zeros((1, 3)))
+    assert s.wi.shape == (0, 3) and s.pdf.shape == (0,) and s.weight.shape == (0, c)
+    assert b.eval([0, 0, 1], [0, 0, 1]).shape == (1, c)
+    with pytest.raises(ValueError):
+        b.eval(np.ones((2, 3)), np.ones((3, 3)))
+    with pytest.raises(ValueError):
+        b.eval_pdf(np.ones((2, 3)), np.ones((3, 3)))
+    with pytest.raises(ValueError):
+        b.sample(np.ones((2, 3)), np.ones((3, 3)))
 
 
-def test_kernels_on_random_input(rng):
-    for dist in ("ggx", "beckmann"):
-        b = models.from_spec({"model": "microfacet", "distribution": dist, "alpha_u": 0.15, "alpha_v": 0.4, **CU})
-        wi = rng.normal(size=(20000, 3))
-        wo = rng.normal(size=(20000, 3))
-        wi[:, 2] = np.abs(wi[:, 2])
-        wo[:, 2] = np.abs(wo[:, 2])
-        u = rng.random((20000, 3))
-        _close(*_both(b, lambda: b.eval(wi, wo)))
-        _close(*_both(b, lambda: b.pdf(wi, wo)))
-        x, y = _both(b, lambda: b.sample(wo, u))
-        _same_directions(x, y)
-        _close(x.pdf, y.pdf)
-        _close(x.weight, y.weight)
-
-
-def test_kernel_fresnel_matches_models_fresnel(rng):
-    from brdf.models import fresnel as fr
-    c = np.concatenate([rng.random(300), [0.0, 1.0, 1e-9, 0.5]])
-    for eta, k in [(1.5, 0.0), (0.27, 3.6), (0.5, 0.0), (1.0, 0.0), (1.0001, 0.0), (1.5, 100.0), (100.0, 0.0), (2.0, 1e-3)]:
-        mode, e, kk, table = kern.fresnel_kernel_data(optics.Fresnel(eta=[eta], k=[k]))
-        coef = kern.fresnel_prepare(mode, e, kk)
-        got = np.array([kern.fresnel(mode, x, coef, table, 0) for x in c])
-        want = fr.conductor(c, [eta], [k])[:, 0]
-        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-15)
-    t = optics.Fresnel(table=rng.random((17, 2)))
-    mode, e, kk, table = kern.fresnel_kernel_data(t)
-    got = np.array([[kern.fresnel(mode, x, kern.fresnel_prepare(mode, e, kk), table, j) for j in range(2)] for x in c])
-    np.testing.assert_allclose(got, t(c), rtol=1e-14)
+@pytest.mark.parametrize("spec", KERNEL_SPECS[::2], ids=str)
+def test_kernels_on_random_input(spec, rng):
+    """Large batches (the parallel path) against the references."""
+    b = models.from_spec(spec)
+    wi = rng.normal(size=(20000, 3))
+    wo = rng.normal(size=(20000, 3))
+    wi[:, 2] = np.abs(wi[:, 2])
+    wo[:, 2] = np.abs(wo[:, 2])
+    _against_reference(b, wi, wo, rng.random((20000, 3)), _tolerance(b))
 
 
 # -- parameter handling ------------------------------------------------------------------------

@@ -1,368 +1,162 @@
-"""Microfacet distributions: D, Smith Lambda / G1, separable G, visible-normal sampling.
+"""Microfacet normal distributions as objects, after pbrt-v4's ``TrowbridgeReitzDistribution``.
 
-Math only (no BRDF). Everything is vectorised over (N, 3) unit vectors in the local
-frame (normal +z); ``ax``/``ay`` are the roughnesses along the tangent x and the
-bitangent y (scalars or (N,)). ``dist`` is ``"ggx"`` or ``"beckmann"``.
+A :class:`MicrofacetDistribution` holds a distribution's parameters (its id, the roughnesses
+``alpha_x`` along the tangent x and ``alpha_y`` along the bitangent y, and its auxiliary
+table) and evaluates D, Lambda, G1, the visible-normal density and its sampler over arrays
+through the compiled formulas of :mod:`brdf.models.kernels.distributions` (papers and
+equations there). The model kernels take the same parameters as :attr:`MicrofacetDistribution.args`.
 
-References
-----------
-* Walter, Marschner, Li, Torrance 2007, "Microfacet models for refraction through rough
-  surfaces": D (eqs. 25, 33), Smith G1 (eqs. 27, 34).
-* Heitz 2014, "Understanding the masking-shadowing function in microfacet-based BRDFs":
-  anisotropic D, Lambda with alpha_o^2 = cos^2 phi ax^2 + sin^2 phi ay^2 (sec. 5), visible
-  normals D_wo(wm) = G1(wo) max(0, wo.wm) D(wm) / cos theta_o (sec. 3).
-* Heitz 2018, "Sampling the GGX distribution of visible normals" (JCGT 7(4)), listing 1.
-* Heitz & d'Eon 2014, "Importance sampling microfacet-based BSDFs using the distribution
-  of visible normals" (stretching, sec. 4), and Jakob 2014, "An improved visible normal
-  sampling routine for the Beckmann distribution" (slope CDF inversion).
+* ``"ggx"`` and ``"beckmann"``: Smith distributions, anisotropic, with Lambda, G1 and
+  visible-normal sampling (Heitz 2014, 2018; Heitz & d'Eon 2014; Jakob 2014).
+* ``"trowbridge-reitz"`` (= isotropic GGX), ``"beckmann"``, ``"phong"`` and ``"gaussian"``:
+  the half-vector distributions of the classic models (Blinn 1977, Cook & Torrance 1982),
+  isotropic with roughness m = ``alpha_x``, sampled from D(h) cos theta_h
+  (:meth:`MicrofacetDistribution.sample_normal`).
+
+Directions are (N, 3) unit vectors in the local frame (normal +z), float64.
 """
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
-from .kernels.special import beckmann_slope_quantile_array, erfc, slope_table
+from .kernels import distributions as _k
+from .kernels.special import slope_table
 
-DISTRIBUTIONS = ("ggx", "beckmann")
-_SQRT_PI = np.sqrt(np.pi)
-
-
-def _check(dist):
-    if dist not in DISTRIBUTIONS:
-        raise ValueError(f"distribution must be one of {DISTRIBUTIONS}, got {dist!r}")
-
-
-def _stretched_slope2(w, ax, ay):
-    """(wx/ax)^2 + (wy/ay)^2 and wz^2 (the slope of w in the alpha = 1 configuration)."""
-    x = w[:, 0] / ax
-    y = w[:, 1] / ay
-    return x * x + y * y, w[:, 2] * w[:, 2]
+#: distributions with Smith masking and visible-normal sampling (the ``microfacet`` model)
+SMITH = ("ggx", "beckmann")
+#: every distribution name (half-vector sampling of D cos theta_h: isotropic only)
+NAMES = ("ggx", "trowbridge-reitz", "beckmann", "phong", "gaussian")
+_DUMMY = np.zeros((1, 1))
+_DUMMY.setflags(write=False)
 
 
-def D(dist, wm, ax, ay):
-    """Normal distribution D(wm) (1/sr), normalised: int D(wm) cos theta_m dwm = 1.
+@functools.lru_cache(maxsize=64)
+def gaussian_table(m: float) -> np.ndarray:
+    """:func:`brdf.models.kernels.distributions.gaussian_table` of width ``m``, read-only, cached."""
+    t = _k.gaussian_table(float(m))
+    t.setflags(write=False)
+    return t
 
-    GGX:      D = 1 / (pi ax ay ((mx/ax)^2 + (my/ay)^2 + mz^2)^2)
-    Beckmann: D = exp(-((mx/ax)^2 + (my/ay)^2) / mz^2) / (pi ax ay mz^4)
-    Zero where mz <= 0.
+
+def _directions(w) -> np.ndarray:
+    w = np.ascontiguousarray(np.atleast_2d(np.asarray(w, dtype=np.float64)))
+    if w.ndim != 2 or w.shape[1] != 3:
+        raise ValueError(f"directions must have shape (N, 3) or (3,), got {w.shape}")
+    return w
+
+
+def _uniforms(u) -> np.ndarray:
+    u = np.ascontiguousarray(np.atleast_2d(np.asarray(u, dtype=np.float64)))
+    if u.ndim != 2 or u.shape[1] != 2:
+        raise ValueError(f"u must have shape (N, 2) or (2,), got {u.shape}")
+    return u
+
+
+class MicrofacetDistribution:
+    """A microfacet normal distribution: D, Lambda, G1, G, visible normals and their pdf.
+
+    Parameters
+    ----------
+    name : str
+        One of :data:`NAMES`.
+    alpha_x, alpha_y : float
+        Roughness along the tangent x and the bitangent y (``alpha_y`` defaults to
+        ``alpha_x``; the half-vector distributions other than GGX and Beckmann are isotropic).
     """
-    _check(dist)
-    s2, z2 = _stretched_slope2(wm, ax, ay)
-    up = wm[:, 2] > 0
-    with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
-        if dist == "ggx":
-            q = s2 + z2
-            d = 1.0 / (np.pi * ax * ay * q * q)
+
+    def __init__(self, name: str, alpha_x: float, alpha_y: float | None = None):
+        if name not in NAMES:
+            raise ValueError(f"distribution must be one of {list(NAMES)}, got {name!r}")
+        self.name = name
+        self.kind = _k.KIND[name]
+        self.alpha_x = float(alpha_x)
+        self.alpha_y = self.alpha_x if alpha_y is None else float(alpha_y)
+        if not (self.alpha_x > 0 and self.alpha_y > 0):
+            raise ValueError(f"roughness must be > 0, got {self.alpha_x}, {self.alpha_y}")
+        if self.alpha_x != self.alpha_y and name not in SMITH:
+            raise ValueError(f"distribution {name!r} is isotropic: alpha_x must equal alpha_y")
+        if name == "gaussian":
+            self.table = gaussian_table(self.alpha_x)
+        elif name == "beckmann":
+            self.table = slope_table()
         else:
-            zz = np.where(up, z2, 1.0)
-            d = np.exp(-s2 / zz) / (np.pi * ax * ay * zz * zz)
-    return np.where(up & np.isfinite(d), d, 0.0)
+            self.table = _DUMMY
 
+    @property
+    def args(self):
+        """``(kind, alpha_x, alpha_y, table)``: the distribution as the model kernels take it."""
+        return self.kind, self.alpha_x, self.alpha_y, self.table
 
-def tan2_alpha(w, ax, ay):
-    """alpha_o^2 tan^2 theta = (ax^2 wx^2 + ay^2 wy^2) / wz^2 (+inf at the horizon)."""
-    x = ax * w[:, 0]
-    y = ay * w[:, 1]
-    num = x * x + y * y
-    z2 = w[:, 2] * w[:, 2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return np.where(z2 > 0, num / np.where(z2 > 0, z2, 1.0), np.inf)
+    @property
+    def C(self) -> float:
+        """Normalisation of the Gaussian D = C exp(-(theta_h / m)^2)."""
+        if self.name != "gaussian":
+            raise AttributeError("C is the normalisation of the gaussian distribution")
+        return float(self.table[-1, 2])
 
+    def _smith(self, what):
+        if self.name not in SMITH:
+            raise ValueError(f"{what} is defined for the Smith distributions {list(SMITH)}, not {self.name!r}")
 
-def Lambda(dist, w, ax, ay):
-    """Smith Lambda(w).
+    def D(self, wm) -> np.ndarray:
+        """D(wm) (1/sr), normalised: int D(wm) cos theta_m dwm = 1; 0 where mz <= 0; (N,)."""
+        wm = _directions(wm)
+        out = np.empty(wm.shape[0])
+        _k.D_rows(self.kind, wm, self.alpha_x, self.alpha_y, self.table, out)
+        return out
 
-    GGX:      Lambda = (sqrt(1 + alpha_o^2 tan^2 theta) - 1) / 2
-    Beckmann: Lambda = (exp(-a^2) / (a sqrt(pi)) - erfc(a)) / 2,  a = 1 / (alpha_o tan theta)
-    (+inf at or below the horizon).
-    """
-    _check(dist)
-    s = tan2_alpha(w, ax, ay)
-    out = np.full(w.shape[0], np.inf)
-    fin = np.isfinite(s) & (w[:, 2] > 0)
-    s = np.where(fin, s, 0.0)
-    if dist == "ggx":
-        # (sqrt(1+s) - 1)/2 written without cancellation
-        lam = 0.5 * s / (1.0 + np.sqrt(1.0 + s))
-    else:
-        pos = s > 0
-        a = 1.0 / np.sqrt(np.where(pos, s, 1.0))
-        lam = np.where(pos, 0.5 * (np.exp(-a * a) / (a * _SQRT_PI) - erfc(a)), 0.0)
-        lam = np.maximum(lam, 0.0)
-    out[fin] = lam[fin]
-    return out
+    def Lambda(self, w) -> np.ndarray:
+        """Smith Lambda(w); +inf at or below the horizon; (N,)."""
+        self._smith("Lambda")
+        w = _directions(w)
+        out = np.empty(w.shape[0])
+        _k.lambda_rows(self.kind, w, self.alpha_x, self.alpha_y, out)
+        return out
 
+    def G1(self, w) -> np.ndarray:
+        """Smith masking G1(w) = 1 / (1 + Lambda(w)); 0 at or below the horizon; (N,)."""
+        self._smith("G1")
+        w = _directions(w)
+        out = np.empty(w.shape[0])
+        _k.g1_rows(self.kind, w, self.alpha_x, self.alpha_y, out)
+        return out
 
-def G1(dist, w, ax, ay, wm=None):
-    """Smith masking G1(w) = 1 / (1 + Lambda(w)); times chi+(w.wm) when ``wm`` is given.
+    def G(self, wo, wi) -> np.ndarray:
+        """Separable masking-shadowing G1(wo) G1(wi)."""
+        return self.G1(wo) * self.G1(wi)
 
-    GGX closed form: 2 / (1 + sqrt(1 + alpha_o^2 tan^2 theta)).
-    """
-    _check(dist)
-    if dist == "ggx":
-        s = tan2_alpha(w, ax, ay)
-        with np.errstate(invalid="ignore"):
-            g = 2.0 / (1.0 + np.sqrt(1.0 + s))
-    else:
-        g = 1.0 / (1.0 + Lambda(dist, w, ax, ay))
-    g = np.where(w[:, 2] > 0, g, 0.0)
-    if wm is not None:
-        g = np.where(np.einsum("ij,ij->i", w, wm) > 0, g, 0.0)
-    return g
+    def pdf(self, w, wm) -> np.ndarray:
+        """Density of :meth:`sample_wm` in wm: D_w(wm) = G1(w) max(0, w.wm) D(wm) / cos theta; a
+        one-row ``w`` broadcasts; (N,)."""
+        self._smith("the visible-normal pdf")
+        w, wm = _directions(w), _directions(wm)
+        if w.shape[0] not in (1, wm.shape[0]):
+            raise ValueError(f"w and wm must have the same number of rows, got {w.shape[0]} and {wm.shape[0]}")
+        out = np.empty(wm.shape[0])
+        _k.visible_pdf_rows(self.kind, w, wm, self.alpha_x, self.alpha_y, self.table, out)
+        return out
 
+    def sample_wm(self, w, u) -> np.ndarray:
+        """Visible normals wm ~ D_w for w above the horizon and ``u`` (N, 2) in [0, 1); (N, 3)."""
+        self._smith("visible-normal sampling")
+        w, u = _directions(w), _uniforms(u)
+        if w.shape[0] not in (1, u.shape[0]):
+            raise ValueError(f"w and u must have the same number of rows, got {w.shape[0]} and {u.shape[0]}")
+        out = np.empty((u.shape[0], 3))
+        _k.sample_visible_rows(self.kind, w, u, self.alpha_x, self.alpha_y, self.table, out)
+        return out
 
-def G_separable(dist, wi, wo, ax, ay, wm=None):
-    """Separable Smith masking-shadowing G(wi, wo) = G1(wi) G1(wo)."""
-    return G1(dist, wi, ax, ay, wm) * G1(dist, wo, ax, ay, wm)
+    def sample_normal(self, u) -> np.ndarray:
+        """Normals wm with density D(wm) cos theta_m (isotropic), ``u`` (N, 2) in [0, 1); (N, 3)."""
+        if self.alpha_x != self.alpha_y:
+            raise ValueError("sample_normal draws from isotropic distributions only")
+        u = _uniforms(u)
+        out = np.empty((u.shape[0], 3))
+        _k.sample_normal_rows(self.kind, u, self.alpha_x, self.table, out)
+        return out
 
-
-def D_visible(dist, wo, wm, ax, ay):
-    """Distribution of visible normals D_wo(wm) = G1(wo) max(0, wo.wm) D(wm) / cos theta_o."""
-    c = np.einsum("ij,ij->i", wo, wm)
-    cos_o = wo[:, 2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        v = G1(dist, wo, ax, ay) * np.maximum(c, 0.0) * D(dist, wm, ax, ay) / np.where(cos_o > 0, cos_o, 1.0)
-    return np.where(cos_o > 0, v, 0.0)
-
-
-def _unit(x, y, z):
-    n = np.sqrt(x * x + y * y + z * z)
-    n = np.where(n > 0, n, 1.0)
-    return x / n, y / n, z / n
-
-
-def sample_visible_ggx(wo, u, ax, ay):
-    """Visible normals of GGX (Heitz 2018, listing 1): wm with density D_wo(wm); (N, 3)."""
-    # stretch the view direction into the hemisphere configuration
-    vx, vy, vz = _unit(ax * wo[:, 0], ay * wo[:, 1], wo[:, 2])
-    lensq = vx * vx + vy * vy
-    has = lensq > 0
-    inv = 1.0 / np.sqrt(np.where(has, lensq, 1.0))
-    t1x = np.where(has, -vy * inv, 1.0)
-    t1y = np.where(has, vx * inv, 0.0)
-    # T2 = cross(V, T1), with T1 = (t1x, t1y, 0)
-    t2x = -vz * t1y
-    t2y = vz * t1x
-    t2z = vx * t1y - vy * t1x
-    # uniform point on the disk, warped onto the projected hemisphere
-    r = np.sqrt(u[:, 0])
-    phi = 2.0 * np.pi * u[:, 1]
-    p1 = r * np.cos(phi)
-    p2 = r * np.sin(phi)
-    s = 0.5 * (1.0 + vz)
-    p2 = (1.0 - s) * np.sqrt(np.maximum(0.0, 1.0 - p1 * p1)) + s * p2
-    p3 = np.sqrt(np.maximum(0.0, 1.0 - p1 * p1 - p2 * p2))
-    nx = p1 * t1x + p2 * t2x + p3 * vx
-    ny = p1 * t1y + p2 * t2y + p3 * vy
-    nz = p2 * t2z + p3 * vz
-    # unstretch
-    mx, my, mz = _unit(ax * nx, ay * ny, np.maximum(0.0, nz))
-    return np.stack([mx, my, mz], axis=1)
-
-
-def sample_visible_beckmann(wo, u, ax, ay):
-    """Visible normals of Beckmann: wm with density D_wo(wm); (N, 3).
-
-    Stretch wo to the alpha = 1 configuration (Heitz & d'Eon 2014, sec. 4), draw the
-    visible slopes there by inverting their CDF (x: the marginal with the (1 - x tan theta)
-    factor, y: the normal quantile; solved to ~1e-11 by
-    :func:`brdf.models.kernels.special.beckmann_slope_quantile_fast`), rotate back by the
-    azimuth of the stretched wo, unstretch the slopes by (ax, ay) and form the normal.
-    """
-    sx, sy, sz = _unit(ax * wo[:, 0], ay * wo[:, 1], wo[:, 2])
-    sin_t = np.sqrt(sx * sx + sy * sy)
-    has = sin_t > 0
-    inv = 1.0 / np.where(has, sin_t, 1.0)
-    cos_p = np.where(has, sx * inv, 1.0)
-    sin_p = np.where(has, sy * inv, 0.0)
-    # view parameter p = sin / (sin + cos) of the stretched wo (0 at normal incidence)
-    p = sin_t / (sin_t + sz)
-    table = slope_table()
-    x = beckmann_slope_quantile_array(np.ascontiguousarray(u[:, 0]), p, table)
-    y = beckmann_slope_quantile_array(np.ascontiguousarray(u[:, 1]), np.zeros_like(p), table)
-    xr = (cos_p * x - sin_p * y) * ax
-    yr = (sin_p * x + cos_p * y) * ay
-    mx, my, mz = _unit(-xr, -yr, np.ones_like(xr))
-    return np.stack([mx, my, mz], axis=1)
-
-
-def sample_visible(dist, wo, u, ax, ay):
-    """Visible-normal sample wm ~ D_wo for ``u`` (N, 2) in [0, 1)."""
-    _check(dist)
-    if dist == "ggx":
-        return sample_visible_ggx(wo, u, ax, ay)
-    return sample_visible_beckmann(wo, u, ax, ay)
-
-
-def visible_pdf(dist, wo, wm, ax, ay):
-    """Density of :func:`sample_visible` in wm: D_wo(wm)."""
-    return D_visible(dist, wo, wm, ax, ay)
-
-
-def reflect(wo, wm):
-    """Mirror wo about the microfacet normal wm: 2 (wo.wm) wm - wo."""
-    c = np.einsum("ij,ij->i", wo, wm)
-    return 2.0 * c[:, None] * wm - wo
-
-
-# -- half-vector distributions of the classic models (isotropic, in the angle b of h) ----
-# Each D below is normalised: int D(h) cos(b) dh = 1 over the hemisphere, so that
-# D(h) cos(b) is the density of the sampler next to it (Walter et al. 2007, sec. 3.1).
-
-def cos_theta_clamped(h):
-    return np.clip(h[:, 2], 0.0, 1.0)
-
-
-def beckmann_iso_D(h, m):
-    """Isotropic Beckmann D = exp(-tan^2 b / m^2) / (pi m^2 cos^4 b) (``m`` scalar or (N,))."""
-    return D("beckmann", h, m, m)
-
-
-def cook_torrance_D(h, m):
-    """Cook & Torrance 1982, their Beckmann distribution: exp(-(tan b/m)^2) / (4 m^2 cos^4 b).
-
-    Equal to pi/4 times :func:`beckmann_iso_D`.
-    """
-    c = h[:, 2]
-    up = c > 0
-    cc = np.where(up, c * c, 1.0)
-    s2 = np.maximum(0.0, h[:, 0] ** 2 + h[:, 1] ** 2)
-    with np.errstate(divide="ignore", over="ignore", under="ignore", invalid="ignore"):
-        d = np.exp(-s2 / (cc * m * m)) / (4.0 * m * m * cc * cc)
-    return np.where(up & np.isfinite(d), d, 0.0)
-
-
-def sample_beckmann_h(u, m):
-    """h with density beckmann_iso_D(h) cos(b): tan^2 b = -m^2 ln(1 - u0), phi = 2 pi u1."""
-    t2 = -(m * m) * np.log1p(-u[:, 0])
-    return _from_tan2(t2, u[:, 1])
-
-
-def trowbridge_reitz_D(h, m):
-    """Trowbridge-Reitz (as in Blinn 1977) normalised: m^2 / (pi cos^4 b (m^2 + tan^2 b)^2).
-
-    Blinn's (c^2 / (cos^2 b (c^2 - 1) + 1))^2 with c = m, times 1/(pi m^2); identical to
-    isotropic GGX with alpha = m.
-    """
-    return D("ggx", h, m, m)
-
-
-def sample_trowbridge_reitz_h(u, m):
-    """h with density trowbridge_reitz_D(h) cos(b): tan^2 b = m^2 u0 / (1 - u0)."""
-    t2 = (m * m) * u[:, 0] / (1.0 - u[:, 0])
-    return _from_tan2(t2, u[:, 1])
-
-
-def phong_exponent(m):
-    """Blinn's cos^e exponent for roughness m: e = 2 / m^2 - 2 (Walter et al. 2007, sec. 5.2)."""
-    return 2.0 / (m * m) - 2.0
-
-
-def phong_D(h, e):
-    """Normalised Blinn-Phong D = (e + 2) / (2 pi) cos^e b."""
-    c = cos_theta_clamped(h)
-    with np.errstate(under="ignore"):
-        return np.where(h[:, 2] > 0, (e + 2.0) / (2.0 * np.pi) * c ** e, 0.0)
-
-
-def sample_phong_h(u, e):
-    """h with density phong_D(h) cos(b): cos b = (1 - u0)^(1 / (e + 2))."""
-    c = (1.0 - u[:, 0]) ** (1.0 / (e + 2.0))
-    s = np.sqrt(np.maximum(0.0, 1.0 - c * c))
-    phi = 2.0 * np.pi * u[:, 1]
-    return np.stack([s * np.cos(phi), s * np.sin(phi), c], axis=1)
-
-
-def _from_tan2(t2, u1):
-    c = 1.0 / np.sqrt(1.0 + t2)
-    s = np.sqrt(np.maximum(0.0, 1.0 - c * c))
-    # for large tan^2, sin from tan keeps precision
-    s = np.where(t2 > 1.0, np.sqrt(t2) * c, s)
-    phi = 2.0 * np.pi * u1
-    return np.stack([s * np.cos(phi), s * np.sin(phi), c], axis=1)
-
-
-_GL_X, _GL_W = np.polynomial.legendre.leggauss(8)
-
-
-class GaussianLobe:
-    """Torrance-Sparrow's Gaussian in the angle b of h, normalised: D = C exp(-(b/m)^2).
-
-    No closed form exists for C (the integral over the hemisphere ends at b = pi/2) or
-    for the CDF of b, so both come from a table of the CDF built once per ``m`` with
-    8-point Gauss-Legendre quadrature on 256 intervals of [0, b_max], b_max =
-    min(pi/2, 9 m) (the mass beyond 9 m is below e^-81). Sampling inverts the CDF with
-    Newton's method inside the table interval (same quadrature), to ~1e-14.
-    """
-
-    _cache: dict = {}
-
-    def __new__(cls, m: float):
-        m = float(m)
-        if m not in cls._cache:
-            obj = super().__new__(cls)
-            obj._build(m)
-            cls._cache[m] = obj
-        return cls._cache[m]
-
-    def _build(self, m):
-        self.m = m
-        self.b_max = min(np.pi / 2, 9.0 * m)
-        self.nodes = np.linspace(0.0, self.b_max, 257)
-        a, b = self.nodes[:-1], self.nodes[1:]
-        part = self._integral(a, b)
-        cdf = np.concatenate([[0.0], np.cumsum(part)])
-        # 2 pi C * int exp(-b^2/m^2) cos b sin b db = 1
-        self.total = cdf[-1]
-        self.C = 1.0 / (2.0 * np.pi * self.total)
-        self.cdf = cdf / self.total
-
-    def _unnorm(self, b):
-        with np.errstate(under="ignore"):
-            return np.exp(-(b / self.m) ** 2) * np.cos(b) * np.sin(b)
-
-    def _integral(self, a, b):
-        """int_a^b exp(-t^2/m^2) cos t sin t dt, vectorised over intervals."""
-        half = 0.5 * (b - a)
-        mid = 0.5 * (b + a)
-        t = mid[:, None] + half[:, None] * _GL_X[None, :]
-        return half * (self._unnorm(t) @ _GL_W)
-
-    def D(self, h):
-        b = np.arctan2(np.sqrt(np.maximum(0.0, h[:, 0] ** 2 + h[:, 1] ** 2)), h[:, 2])
-        with np.errstate(under="ignore"):
-            return np.where(h[:, 2] > 0, self.C * np.exp(-(b / self.m) ** 2), 0.0)
-
-    def sample_b(self, u):
-        """Angle b with density 2 pi C exp(-b^2/m^2) cos b sin b, for uniforms ``u`` (N,)."""
-        k = np.clip(np.searchsorted(self.cdf, u, side="right") - 1, 0, len(self.cdf) - 2)
-        lo = self.nodes[k]
-        hi = self.nodes[k + 1]
-        target = (u - self.cdf[k]) * self.total  # unnormalised mass to cover inside the interval
-        width = self.cdf[k + 1] - self.cdf[k]
-        b = lo + (hi - lo) * np.where(width > 0, (u - self.cdf[k]) / np.where(width > 0, width, 1.0), 0.5)
-        for _ in range(8):
-            g = self._integral(lo, b) - target
-            d = self._unnorm(b)
-            step = np.where(d > 0, g / np.where(d > 0, d, 1.0), 0.0)
-            b_new = np.clip(b - step, lo, hi)
-            done = np.all(np.abs(b_new - b) <= 1e-15 * np.maximum(b, 1e-300))
-            b = b_new
-            if done:
-                break
-        return b
-
-    def sample_h(self, u):
-        b = self.sample_b(u[:, 0])
-        phi = 2.0 * np.pi * u[:, 1]
-        s = np.sin(b)
-        return np.stack([s * np.cos(phi), s * np.sin(phi), np.cos(b)], axis=1)
-
-
-def v_cavity_G(wi, wo, h):
-    """Torrance-Sparrow V-cavity G = min(1, 2 (n.h)(n.v)/(v.h), 2 (n.h)(n.l)/(v.h)) (Blinn 1977)."""
-    vh = np.einsum("ij,ij->i", wo, h)
-    pos = vh > 0
-    vh = np.where(pos, vh, 1.0)
-    g = np.minimum(1.0, np.minimum(2.0 * h[:, 2] * wo[:, 2] / vh, 2.0 * h[:, 2] * wi[:, 2] / vh))
-    return np.where(pos, np.maximum(g, 0.0), 0.0)
+    def __repr__(self) -> str:
+        return f"MicrofacetDistribution({self.name!r}, alpha_x={self.alpha_x}, alpha_y={self.alpha_y})"

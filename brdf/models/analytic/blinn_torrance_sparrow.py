@@ -11,7 +11,7 @@ each normalised here so that int D(h) cos b dh = 1 over the hemisphere:
 distribution   Blinn's form                       normalised D                m mapping
 ============== ================================== =========================== ==========
 gaussian       exp(-(b / m)^2)  (Torrance-        C(m) exp(-(b/m)^2), C by    as is
-               Sparrow)                           quadrature, cached per m
+               Sparrow)                           series, cached per m
 trowbridge-    (c^2 / (cos^2 b (c^2-1) + 1))^2    m^2 / (pi cos^4 b            c = m
 reitz                                             (m^2 + tan^2 b)^2)  (= GGX)
 phong          cos^e b                            (e + 2)/(2 pi) cos^e b       e = 2/m^2 - 2
@@ -30,9 +30,10 @@ ior           named optical constants               --     see optics     "Cu"
 eta, k        complex index n + i k per channel     --     see params     --
 ============  ====================================  =====  =============  ==========
 
-Sampling: lobe by u[:, 0] (see :class:`brdf.models.analytic.microfacet.DiffuseSpecularLobes`),
-h from D(h) cos b (exact inversion for Trowbridge-Reitz and Phong; numerical CDF
-inversion to ~1e-14 for the Gaussian, see :class:`brdf.models.microfacet.GaussianLobe`).
+Sampling: lobe by u[:, 0] (see :mod:`brdf.models.analytic.diffuse_specular`), h from
+D(h) cos b (exact inversion for Trowbridge-Reitz and Phong; for the Gaussian, Newton's
+method on a Chebyshev series of its CDF, see
+:func:`brdf.models.kernels.distributions.gaussian_table`).
 
 Known limits: kd and ks are independent, so kd + ks > 1 can reflect more than it
 receives (``energy_conserving`` is set per instance); V-cavity G; single scattering.
@@ -42,10 +43,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import microfacet as mf, optics
+from .. import optics
 from ..params import INDEX_PARAMS, Param
 from ..registry import register
-from .lobes import DiffuseSpecularLobes
+from .diffuse_specular import DiffuseSpecularLobes
 
 DISTRIBUTIONS = ("gaussian", "trowbridge-reitz", "phong")
 M_RANGE = (1e-4, 1.0)
@@ -76,45 +77,12 @@ class BlinnTorranceSparrow(DiffuseSpecularLobes):
         if not M_RANGE[0] <= m <= M_RANGE[1]:
             raise ValueError(f"blinn-torrance-sparrow.m: {m} is outside the accepted range {list(M_RANGE)}")
         channels = 3 if wavelengths is None else len(wavelengths)
-        self.distribution, self.m, self.ks = distribution, m, float(ks)
-        self.diffuse = np.broadcast_to(np.asarray(kd, dtype=np.float64), (channels,)).copy()
-        self.energy_conserving = bool(self.diffuse.max() + self.ks <= 1.0)
-        if distribution == "gaussian":
-            self._lobe = mf.GaussianLobe(m)
-        elif distribution == "phong":
-            self.exponent = mf.phong_exponent(m)
+        self.m = m
+        kd = np.broadcast_to(np.asarray(kd, dtype=np.float64), (channels,)).copy()
+        self.energy_conserving = bool(kd.max() + float(ks) <= 1.0)
         if eta is not None:
             eta = np.broadcast_to(np.asarray(eta, dtype=np.float64), (channels,)).copy()
         if k is not None:
             k = np.broadcast_to(np.asarray(k, dtype=np.float64), (channels,)).copy()
-        self.fresnel = optics.fresnel_from_params(self.name, ior, eta, k, wavelengths, channels, default_ior="Cu")
-        self.channels = self.fresnel.channels
-
-    def fresnel_fn(self, c):
-        return self.fresnel(c)
-
-    def D(self, h):
-        """Normalised D(h) of the chosen distribution (1/sr)."""
-        if self.distribution == "gaussian":
-            return self._lobe.D(h)
-        if self.distribution == "trowbridge-reitz":
-            return mf.trowbridge_reitz_D(h, self.m)
-        return mf.phong_D(h, self.exponent)
-
-    def _specular(self, wi, wo, h):
-        c = np.einsum("ij,ij->i", wi, h)
-        g = mf.v_cavity_G(wi, wo, h)
-        with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
-            s = self.ks * self.D(h) * g / (4.0 * wi[:, 2] * wo[:, 2])
-        s = np.where(np.isfinite(s), s, 0.0)  # cos_i cos_o underflows at grazing angles
-        return self.fresnel_fn(c) * s[:, None]
-
-    def _pdf_h(self, h):
-        return self.D(h) * mf.cos_theta_clamped(h)
-
-    def _sample_h(self, u_lobe, u2):
-        if self.distribution == "gaussian":
-            return self._lobe.sample_h(u2)
-        if self.distribution == "trowbridge-reitz":
-            return mf.sample_trowbridge_reitz_h(u2, self.m)
-        return mf.sample_phong_h(u2, self.exponent)
+        fresnel = optics.fresnel_from_params(self.name, ior, eta, k, wavelengths, channels, default_ior="Cu")
+        self._set_lobes(kd, ks, distribution, [m], [1.0], fresnel)

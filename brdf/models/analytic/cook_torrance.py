@@ -7,10 +7,11 @@ f = (1 - ka - ks) rho / pi + ks D G F / (pi (n.l)(n.v))
   n and the half vector h. Since this D equals pi/4 times the normalised Beckmann D, the
   specular term is the normalised Beckmann microfacet BRDF D_B G F / (4 (n.l)(n.v)).
 * G = min(1, 2 (n.h)(n.v)/(v.h), 2 (n.h)(n.l)/(v.h)) (the V-cavity geometrical attenuation).
-* F at c = l.h: for a real index (k = 0, eta >= 1) the paper's formula
+* F at c = l.h: for a real index (k = 0) the paper's formula
   F = 1/2 (g-c)^2/(g+c)^2 (1 + (c(g+c)-1)^2/(c(g-c)+1)^2), g = sqrt(eta^2 + c^2 - 1);
-  otherwise (metals: k > 0 or eta < 1) the exact complex-index Fresnel. Named
-  materials use the Fresnel of :mod:`brdf.models.optics`.
+  otherwise (metals: k > 0) the exact complex-index Fresnel
+  (:func:`brdf.models.kernels.fresnel.reflectance`). Named materials use the Fresnel of
+  :mod:`brdf.models.optics`.
 
 Parameters
 ----------
@@ -30,7 +31,7 @@ Requires 1 - ka - ks >= 0. With ks = 1 (the default) the surface is pure specula
 diffuse term (1 - ka - ks) rho / pi only appears when ks + ka < 1.
 
 Sampling: lobe chosen by u[:, 0] (see
-:class:`brdf.models.analytic.microfacet.DiffuseSpecularLobes`), then a slope m_j by weight,
+:mod:`brdf.models.analytic.diffuse_specular`), then a slope m_j by weight,
 then h from the normalised Beckmann D(h) cos b of that slope (exact inversion); the pdf
 is the full mixture sum_j w_j D_B,j(h) cos b / (4 v.h) (plus the cosine lobe).
 
@@ -42,10 +43,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import frame, fresnel as fr, microfacet as mf, optics
+from .. import optics
 from ..params import INDEX_PARAMS, Param
 from ..registry import register
-from .lobes import DiffuseSpecularLobes
+from .diffuse_specular import DiffuseSpecularLobes
 
 M_RANGE = (1e-4, 1.0)
 
@@ -82,47 +83,13 @@ class CookTorrance(DiffuseSpecularLobes):
             raise ValueError(f"cook-torrance.m: slopes must lie in {list(M_RANGE)}, got {m.tolist()}")
         if np.any(weights < 0) or abs(weights.sum() - 1.0) > 1e-9:
             raise ValueError(f"cook-torrance.weights: must be >= 0 and sum to 1, got {weights.tolist()}")
-        self.ks, self.ka = ks, ka
+        self.ka = ka
         self.rho = np.broadcast_to(np.asarray(rho, dtype=np.float64), (channels,)).copy()
         self.m, self.weights = m, weights / weights.sum()
-        self._cum = np.cumsum(self.weights)
-        self.diffuse = max(0.0, 1.0 - ka - ks) * self.rho
         if eta is not None:
             eta = np.broadcast_to(np.asarray(eta, dtype=np.float64), (channels,)).copy()
         if k is not None:
             k = np.broadcast_to(np.asarray(k, dtype=np.float64), (channels,)).copy()
-        self.fresnel = optics.fresnel_from_params(self.name, ior, eta, k, wavelengths, channels, default_ior="Cu")
-        self.channels = self.fresnel.channels
-        eta_, k_ = getattr(self.fresnel, "eta", None), getattr(self.fresnel, "k", None)
-        exact = getattr(self.fresnel, "table", None) is None and eta_ is not None
-        # channels where the paper's real-index formula applies
-        self._real = (k_ == 0) & (eta_ >= 1.0) if exact else np.zeros(self.channels, bool)
-        self._eta = eta_
-
-    def fresnel_fn(self, c):
-        f = self.fresnel(c)
-        if self._real.any():
-            with np.errstate(all="ignore"):
-                f[:, self._real] = fr.dielectric_cook_torrance(c, self._eta[self._real])
-        return f
-
-    def D(self, h):
-        """The paper's D: sum_j w_j exp(-(tan b/m_j)^2) / (4 m_j^2 cos^4 b)."""
-        return sum(w * mf.cook_torrance_D(h, m) for m, w in zip(self.m, self.weights))
-
-    def _specular(self, wi, wo, h):
-        c = frame.dot(wi, h)
-        g = mf.v_cavity_G(wi, wo, h)
-        with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
-            s = self.ks * self.D(h) * g / (np.pi * wi[:, 2] * wo[:, 2])
-        s = np.where(np.isfinite(s), s, 0.0)  # cos_i cos_o underflows at grazing angles
-        return self.fresnel_fn(c) * s[:, None]
-
-    def _pdf_h(self, h):
-        # normalised Beckmann mixture: (4 / pi) D_CT(h) cos b
-        return (4.0 / np.pi) * self.D(h) * mf.cos_theta_clamped(h)
-
-    def _sample_h(self, u_lobe, u2):
-        j = np.minimum(np.searchsorted(self._cum, u_lobe, side="right"), self.m.size - 1)
-        return mf.sample_beckmann_h(u2, self.m[j])
-
+        fresnel = optics.fresnel_from_params(self.name, ior, eta, k, wavelengths, channels, default_ior="Cu")
+        # the paper's D_CT = pi/4 D_Beckmann: ks D_CT G F / (pi (n.l)(n.v)) = ks D_B G F / (4 (n.l)(n.v))
+        self._set_lobes(max(0.0, 1.0 - ka - ks) * self.rho, ks, "beckmann", self.m, self.weights, fresnel)

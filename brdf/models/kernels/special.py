@@ -1,9 +1,11 @@
-"""Compiled special functions shared by the numpy and the numba paths.
+"""Compiled special functions: the error functions and the Beckmann visible-slope quantile.
 
 numpy has no ``erf``/``erfc`` and models must not depend on scipy at run time, so the
-error functions come from numba-compiled ufuncs (wrapping ``math.erf``/``math.erfc``).
-The Beckmann visible-slope quantile is a special function in the same sense as
-``erfinv``: it is solved once here (scalar, safeguarded Newton) and used by both paths.
+error functions are numba-compiled ufuncs (wrapping ``math.erf``/``math.erfc``). The
+Beckmann visible-slope quantile is a special function in the same sense as ``erfinv``:
+solved exactly here (scalar, safeguarded Newton) to build a table of start values, and
+quickly (tabulated start, Halley steps) by the visible-normal sampler of
+:mod:`brdf.models.kernels.distributions`.
 """
 
 from __future__ import annotations
@@ -116,7 +118,7 @@ def slope_table() -> "np.ndarray":
 
     Row j is the view p_j = j / 128 with p = sin theta / (sin theta + cos theta) (a smooth,
     monotone reparametrisation of theta in [0, pi/2]); column i is u_i = i / 1024. Built
-    with the exact solver :func:`beckmann_slope_quantile` (about 0.1 s, on first use).
+    with the exact solver :func:`beckmann_slope_quantile` (on first use).
     """
     global _SLOPE_TABLE
     if _SLOPE_TABLE is None:
