@@ -82,23 +82,34 @@ def test_split_batches_in_flight_come_back_in_order(url, rng, concurrency):
 def test_each_request_is_packed_while_the_server_answers_the_one_before(url, rng, monkeypatch):
     """On one connection, the rows of request k + 1 are packed after request k is sent and
     before its answer arrives (so packing overlaps the server's work), in two arrays used
-    in turn: the answer is still right row for row. httpx's event hooks mark a request
-    about to be sent and an answer's head received."""
+    in turn: the answer is still right row for row. A request's rows are marked sent when
+    urllib3 takes them from the request's body, an answer's head received when its slot
+    is asked for."""
     from brdf_client import wire
 
     events = []
-    real_pack = wire.pack_span
+    real_pack, real_as_bytes, real_slot = wire.pack_span, wire.as_bytes, wire.Answer.slot
 
     def pack_span(a, b, start, stop, out=None):
         events.append(f"pack {start}")
         return real_pack(a, b, start, stop, out)
 
-    monkeypatch.setattr(wire, "pack_span", pack_span)
+    def as_bytes(rows):
+        if rows.shape[1:] == (6,):  # a request's rows (the slot of a pdf answer is one column)
+            events.append("send")
+        return real_as_bytes(rows)
+
+    def slot(self, span, headers, declared):
+        events.append("answer")
+        return real_slot(self, span, headers, declared)
+
     wi, wo = rng.normal(size=(4000, 3)), hemisphere(rng, 4000)
     with Client(url, chunk_rows=1000, concurrency=1) as c:
-        c._http.event_hooks = {"request": [lambda r: events.append("send")],
-                               "response": [lambda r: events.append("answer")]}
+        monkeypatch.setattr(wire, "pack_span", pack_span)
+        monkeypatch.setattr(wire, "as_bytes", as_bytes)
+        monkeypatch.setattr(wire.Answer, "slot", slot)
         p = c.pdf("white", wi, wo)
+        monkeypatch.undo()
     assert events == ["pack 0", "send", "pack 1000", "answer", "send", "pack 2000", "answer",
                       "send", "pack 3000", "answer", "send", "answer"]
     expect = np.where(wi[:, 2] > 0, wi[:, 2] / np.linalg.norm(wi, axis=1), 0) / np.pi

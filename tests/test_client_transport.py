@@ -143,14 +143,14 @@ def test_a_query_is_one_request_of_its_rows(script, rng):
 @pytest.mark.parametrize("piece", [None, 1, 7])
 def test_answers_framed_every_way_http_allows(script, piece):
     """By a length, by chunks with extensions and trailers, by the connection closing
-    (HTTP/1.0, or no length), after interim answers, no body after 204; ``Connection:
+    (HTTP/1.0, or no length), after ``100 Continue``, no body after 204; ``Connection:
     close`` honoured."""
     chunked = np.array([0.5, 0.25], "<f4").tobytes()
     s, c = script(
         (answer(PDF, extra="Server: x\r\n"), piece, False),
         (shaped("HTTP/1.1 200 OK\r\nTransfer-Encoding: chunked\r\nX-Count: 2\r\nX-Channels: 1\r\n",
                 b"3;ext=1\r\n" + chunked[:3] + b"\r\n5\r\n" + chunked[3:] + b"\r\n0\r\nTrailer: yes\r\n\r\n"), piece, False),
-        (b"HTTP/1.1 100 Continue\r\n\r\nHTTP/1.1 103 Early Hints\r\nLink: </a>\r\n\r\n" + answer(PDF), piece, False),
+        (b"HTTP/1.1 100 Continue\r\n\r\n" + answer(PDF), piece, False),
         (answer(PDF, extra="Connection: close\r\n"), piece, True),
         (shaped("HTTP/1.0 200 OK\r\nX-Count: 2\r\nX-Channels: 1\r\n", chunked), piece, True),
         (shaped("HTTP/1.1 200 OK\r\nX-Count: 2\r\nX-Channels: 1\r\n", chunked), piece, True),
@@ -239,6 +239,10 @@ OK_BODY = np.array([0.5, 0.25], "<f4").tobytes()
     (shaped("HTTP/1.1 200 OK\r\nX-Count: 2\r\nX-Channels: 1\r\nContent-Length: 8\r\nContent-Encoding: gzip\r\n",
             OK_BODY), "content coding"),
     (shaped("HTTP/1.1 302 Found\r\nLocation: /elsewhere\r\nContent-Length: 0\r\n", b""), "a query answered 302"),
+    # urllib3 (http.client) skips 100 Continue only: after another interim answer it reads no final one
+    (b"HTTP/1.1 103 Early Hints\r\nLink: </a>\r\n\r\n" + answer(PDF), "interim answer 103"),
+    (shaped("HTTP/1.1 200 OK\r\nX-Count: 2\r\nX-Channels: 1\r\nTransfer-Encoding: gzip, chunked\r\n",
+            b"8\r\n" + OK_BODY + b"\r\n0\r\n\r\n"), "transfer coding other than chunked"),
 ])
 def test_answers_other_than_the_rows_asked_for_are_refused(script, bad, message):
     """Refused before or while the body is read, not sent again; the connection is not
@@ -274,8 +278,8 @@ def test_an_answer_whose_http_message_is_whole_but_short_is_refused_and_its_conn
     b"HTTP/1.1 200 OK\r\nContent-Le",
 ])
 def test_answers_that_are_not_http_are_protocol_errors(script, bad):
-    """Malformed, conflicting or cut-short framing (what httpx refuses, raised as the
-    client's ProtocolError once the retries are spent)."""
+    """Malformed, conflicting or cut-short framing (what urllib3 refuses, raised as the
+    client's ProtocolError once the retries are spent, or the checks after it)."""
     s, c = script((bad, None, True), (answer(PDF), None, False), retries=0)
     with c:
         with pytest.raises(ProtocolError):
@@ -302,19 +306,19 @@ def test_error_bodies_are_read_up_to_a_bound(script):
     assert s.connections == 2
 
 
-def test_bytes_after_a_complete_answer_are_refused_as_the_next_answer(script):
-    """The server sends more than the answer's length. httpx (h11) keeps those bytes and
-    reads them as the answer to the next request on that connection, and offers no
-    supported way to see them; the next query's checks refuse them (here a count that is
-    no number), the connection is dropped and the query after is answered on a new one."""
+def test_bytes_after_a_complete_answer_are_never_read_as_an_answer(script):
+    """The server sends more than the answer's length (here what looks like a second
+    answer, with a count that is no number). urllib3 reads no answer it did not ask for:
+    the bytes go with the answer's own read buffer, or, still on the socket, make urllib3
+    drop the connection before reusing it; either way each query after gets its own
+    answer, and the junk is never one."""
     s, c = script((answer(PDF) + b"HTTP/1.1 200 junk\r\nX-Count: nope\r\n\r\n", None, False),
                   (answer([[1.0], [2.0]]), None, False), (answer([[3.0], [4.0]]), None, False))
     with c:
         np.testing.assert_array_equal(c.pdf("m", *ROWS), [0.5, 0.25])
-        with pytest.raises(ProtocolError, match="x-count"):
-            c.pdf("m", *ROWS)
+        np.testing.assert_array_equal(c.pdf("m", *ROWS), [1.0, 2.0])
         np.testing.assert_array_equal(c.pdf("m", *ROWS), [3.0, 4.0])
-    assert s.connections == 2
+    assert len(s.requests) == 3
 
 
 def test_proxy_settings_of_the_environment_are_honoured(monkeypatch):

@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import struct
 
-import httpx
 import numpy as np
 import pytest
+from urllib3 import HTTPHeaderDict
 
 from brdf_client import ProtocolError, wire
 
@@ -83,8 +83,16 @@ def test_packing_into_reused_memory_gives_the_same_rows(rng):
     np.testing.assert_array_equal(wire.pack_span(one, b, 10, 20, memory), wire.pack(one, b[10:20]))
 
 
-def heads(count, channels, *more) -> httpx.Headers:
-    return httpx.Headers([("x-count", str(count)), ("x-channels", str(channels)), *more])
+def headers(fields) -> HTTPHeaderDict:
+    """Answer headers as urllib3 gives them (a repeated field kept as two)."""
+    h = HTTPHeaderDict()
+    for name, value in fields:
+        h.add(name, value)
+    return h
+
+
+def heads(count, channels, *more) -> HTTPHeaderDict:
+    return headers([("x-count", str(count)), ("x-channels", str(channels)), *more])
 
 
 def test_an_answer_is_read_into_its_rows_after_its_headers_are_checked():
@@ -101,18 +109,18 @@ def test_an_answer_is_read_into_its_rows_after_its_headers_are_checked():
         answer.slot((0, 3), heads(3, 3), 3 * 7 * 4)
 
 
-@pytest.mark.parametrize("headers", [
+@pytest.mark.parametrize("fields", [
     [("x-channels", "2")],                                    # no count
     [("x-count", "3"), ("x-count", "3"), ("x-channels", "2")],  # a repeated count
     [("x-count", "3"), ("x-channels", "2"), ("x-channels", "2")],
     [("x-count", "3,3"), ("x-channels", "2")],
     [("x-count", "-3"), ("x-channels", "2")],
     [("x-count", "3"), ("x-channels", "0x2")],
-    [(b"x-count", "\u0663".encode()), (b"x-channels", b"2")],  # an Arabic-Indic three
+    [("x-count", "\u0663"), ("x-channels", "2")],  # an Arabic-Indic three
 ])
-def test_missing_repeated_or_malformed_shape_headers_are_protocol_errors(headers):
+def test_missing_repeated_or_malformed_shape_headers_are_protocol_errors(fields):
     with pytest.raises(ProtocolError, match="expected one decimal number"):
-        wire.Answer("eval", 3).slot((0, 3), httpx.Headers(headers), None)
+        wire.Answer("eval", 3).slot((0, 3), headers(fields), None)
 
 
 @pytest.mark.parametrize("op,columns", [("eval", 3), ("pdf", 1), ("eval_pdf", 4), ("sample", 7)])

@@ -1,4 +1,6 @@
-"""The asyncio client: the methods of :class:`brdf_client.Client` as coroutines."""
+"""The asyncio client: the methods of :class:`brdf_client.Client` as coroutines, each
+request sent and read by the same blocking code in a worker thread
+(:func:`asyncio.to_thread`), so that both clients have one HTTP stack."""
 
 from __future__ import annotations
 
@@ -6,30 +8,29 @@ import asyncio
 import json
 from functools import partial
 
-import httpx
-
 from . import _common as common
 from . import wire
+from ._http import HTTP
 
 
 class AsyncClient:
     """Asynchronous client (``async with AsyncClient(url) as c: f = await c.eval(...)``)
-    on one httpx connection pool; the parameters are :class:`brdf_client.Client`'s.
+    on one urllib3 pool manager; the parameters are :class:`brdf_client.Client`'s.
 
-    Split batches are sent concurrently, at most ``concurrency`` at a time.
+    At most ``concurrency`` requests are in flight at a time, each in a worker thread on
+    its own kept-alive connection; the parts of a split batch are sent concurrently.
     """
 
     def __init__(self, url: str, token: str | None = None, timeout: float = 60.0, retries: int = common.RETRIES,
                  chunk_rows: int = wire.DEFAULT_CHUNK, concurrency: int = 4):
         if int(chunk_rows) < 1 or int(concurrency) < 1:
             raise ValueError(f"chunk_rows ({chunk_rows}) and concurrency ({concurrency}) must be at least 1")
-        self.retries, self.chunk_rows = int(retries), int(chunk_rows)
+        self.chunk_rows = int(chunk_rows)
         self._limit = asyncio.Semaphore(int(concurrency))
-        self._http = httpx.AsyncClient(base_url=common.base_url(url), headers=common.headers(token),
-                                       timeout=timeout)
+        self._http = HTTP(url, token, timeout, retries, int(concurrency))
 
     async def aclose(self) -> None:
-        await self._http.aclose()
+        self._http.close()
 
     async def __aenter__(self):
         return self
@@ -39,30 +40,20 @@ class AsyncClient:
 
     async def _request(self, method: str, path: str, reading=common.Reading, retry_all: bool = True,
                        **kw) -> bytes:
-        """As :meth:`brdf_client.Client._request`."""
-        attempt = 0
-        while True:
-            try:
-                async with self._http.stream(method, path, **kw) as response:
-                    answer = reading(response)
-                    async for chunk in response.aiter_raw():
-                        if not answer.feed(chunk):
-                            break
-                    return answer.result()
-            except httpx.TransportError as e:
-                await asyncio.sleep(common.backoff(e, attempt, self.retries, retry_all, method, path))
-                attempt += 1
+        """:meth:`brdf_client._http.HTTP.request` in a worker thread, once a place among
+        the ``concurrency`` in flight is free."""
+        async with self._limit:
+            return await asyncio.to_thread(self._http.request, method, path, reading, retry_all, **kw)
 
     async def _query(self, op: str, material: str, a, b, params=None):
         a, b, n = common.query_sides(op, a, b)
         path = common.query_path(material, op)
         answer = wire.Answer(op, n)
 
-        async def one(span):
-            async with self._limit:
-                rows = wire.pack_span(a, b, *span)
-                await self._request("POST", path, lambda r: common.Reading(r, partial(answer.slot, span)),
-                                    content=rows.tobytes(), params=params, headers=common.rows_headers(rows))
+        async def one(span):  # packed in the worker thread, once the request may go
+            await self._request("POST", path, partial(common.Reading, slot=partial(answer.slot, span)),
+                                body=lambda: wire.as_bytes(wire.pack_span(a, b, *span)), params=params,
+                                headers=common.rows_headers(span[1] - span[0]))
 
         await asyncio.gather(*(one(s) for s in wire.spans(n, self.chunk_rows)))
         return wire.finish(op, answer.rows)
@@ -100,8 +91,8 @@ class AsyncClient:
         await self._request("DELETE", f"/v1/materials/{common.quote(material_id)}", retry_all=False)
 
     async def scene(self, materials, needs=("eval", "sample", "pdf"), channels="rgb") -> dict:
-        return json.loads(await self._request("POST", "/v1/scenes",
-                                              json=common.scene_body(materials, needs, channels)))
+        body = common.json_body(common.scene_body(materials, needs, channels))
+        return json.loads(await self._request("POST", "/v1/scenes", **body))
 
     async def table(self, material: str, format: str = "exr", shape=None, path=None) -> bytes:
         data = await self._request("GET", f"/v1/materials/{common.quote(material)}/table",

@@ -1,37 +1,31 @@
-"""What the sync and async clients share: request building, the retry policy, and reading
-an answer no further than the request allows.
+"""What the sync and async clients share: request building, the retry policy's figures,
+and reading an answer no further than the request allows.
 
-Both clients speak HTTP through httpx, which honours the proxy settings of the
-environment (``HTTP_PROXY``, ``HTTPS_PROXY``, ``ALL_PROXY``, ``NO_PROXY``) and keeps
-connections alive in its pool. On top of what httpx checks, an answer is refused
+On top of what urllib3 checks, an answer is refused
 (:class:`~brdf_client.errors.ProtocolError`) when its framing is ambiguous
-(``Content-Length`` beside ``Transfer-Encoding``, RFC 9112 section 6.3), when it is coded
-(the client asks for ``identity``), when a query's answer is not exactly the rows asked
-for, and an error body is read no further than :data:`ERROR_BODY_LIMIT`. An answer left
-unread is closed with its connection, which httpx then does not reuse.
+(``Content-Length`` beside ``Transfer-Encoding``, RFC 9112 section 6.3, or a transfer
+coding other than ``chunked``), when it is coded (the client asks for ``identity``), when
+it is an interim answer other than ``100 Continue`` (urllib3 reads no final answer after
+one), when a query's answer is not exactly the rows asked for, and an error body is read
+no further than :data:`ERROR_BODY_LIMIT`.
 """
 
 from __future__ import annotations
 
+import json
 from urllib.parse import quote as _quote
 from urllib.parse import urlsplit
 
-import httpx
 import numpy as np
+import urllib3
 
 from . import wire
-from .errors import ProtocolError, TransportError, from_answer
+from .errors import ProtocolError, from_answer
 
 RETRIES = 3
 BACKOFF_S = 0.1
 #: most bytes of an error answer's body that are read (the rest is left unread)
 ERROR_BODY_LIMIT = 1 << 20
-
-#: httpx errors after which any request is sent again: the connection was refused
-_REFUSED = (httpx.ConnectError, httpx.ConnectTimeout)
-#: and after which a query (pure) is: the connection dropped before the answer was whole,
-#: as a kept-alive connection the server has closed does
-_DROPPED = (httpx.ReadError, httpx.WriteError, httpx.RemoteProtocolError)
 
 
 def base_url(url: str) -> str:
@@ -48,17 +42,6 @@ def headers(token: str | None) -> dict[str, str]:
     return h
 
 
-def backoff(error: httpx.TransportError, attempt: int, retries: int, retry_all: bool, method: str,
-            path: str) -> float:
-    """Seconds to wait before sending a request again after httpx's ``error`` on attempt
-    ``attempt`` (0 first); raises the client's error when it is not sent again."""
-    again = isinstance(error, _REFUSED) or (retry_all and isinstance(error, _DROPPED))
-    if again and attempt < retries:
-        return BACKOFF_S * 2**attempt
-    kind = ProtocolError if isinstance(error, httpx.ProtocolError) else TransportError
-    raise kind(f"{method} {path}: {error!r}") from error
-
-
 def quote(material: str) -> str:
     """A material id as one path segment."""
     return _quote(str(material), safe="")
@@ -73,22 +56,24 @@ def query_path(material: str, op: str) -> str:
     return f"/v1/materials/{quote(material)}/{op}"
 
 
-def rows_headers(rows: np.ndarray) -> dict[str, str]:
-    """Headers of a query whose body is ``rows``; the length is given, so that a body sent
-    from an iterator is framed by it rather than chunked (httpx keeps an explicit
-    ``Content-Length``, encode/httpx#1170)."""
-    return {"Content-Type": wire.MEDIA_TYPE, "Content-Length": str(rows.nbytes)}
+def rows_headers(rows: int) -> dict[str, str]:
+    """Headers of a query of ``rows`` rows; the length is given, so that a body sent from
+    an iterator is framed by it rather than chunked (urllib3 keeps an explicit
+    ``Content-Length``)."""
+    return {"Content-Type": wire.MEDIA_TYPE, "Content-Length": str(rows * wire.ROW_BYTES)}
 
 
-def declared_length(response: httpx.Response) -> int | None:
-    """The body length an answer declares (None when chunked or delimited by the connection
-    closing), after the framing checks httpx does not make."""
-    h = response.headers
-    lengths = h.get_list("content-length")
-    if "transfer-encoding" in h and lengths:
+def declared_length(headers) -> int | None:
+    """The body length an answer's ``headers`` declare (None when chunked or delimited by
+    the connection closing), after the framing checks urllib3 does not make."""
+    lengths, codings = headers.getlist("content-length"), headers.getlist("transfer-encoding")
+    if codings and lengths:
         raise ProtocolError("answer framed by both Transfer-Encoding and Content-Length (RFC 9112, 6.3)")
-    if h.get("content-encoding", "identity").strip().lower() != "identity":
-        raise ProtocolError(f"answer in a content coding that was not asked for: {h['content-encoding']!r:.40}")
+    if codings and [c.strip().lower() for c in codings] != ["chunked"]:
+        raise ProtocolError(f"answer in a transfer coding other than chunked: {codings!r:.60}")
+    coding = headers.get("content-encoding", "identity")
+    if coding.strip().lower() != "identity":
+        raise ProtocolError(f"answer in a content coding that was not asked for: {coding!r:.40}")
     if not lengths:
         return None
     if len(lengths) != 1 or not lengths[0].isascii() or not lengths[0].isdigit():
@@ -97,52 +82,48 @@ def declared_length(response: httpx.Response) -> int | None:
 
 
 class Reading:
-    """One answer while its body arrives.
+    """How one answer is read, once its head has come.
 
     An error answer (status >= 400) is kept up to :data:`ERROR_BODY_LIMIT` bytes. A query's
     answer, when ``slot(headers, declared_length)`` is given, is checked against the rows
-    sent and written straight into the memory that slot returns, and may not run past it.
-    Any other answer is kept whole. :meth:`feed` returns False when no more is to be read.
+    sent and read straight into the memory that slot returns, and may not run past it.
+    Any other answer is kept whole.
     """
 
-    def __init__(self, response: httpx.Response, slot=None):
-        self.status = response.status_code
-        self.method, self.path = response.request.method, response.request.url.path
-        declared = declared_length(response)
-        self.got, self.cut = 0, False
-        self.kept, self.limit, self.into = bytearray(), None, None
-        if self.status >= 400:
-            self.limit = ERROR_BODY_LIMIT
-        elif slot is not None:
+    def __init__(self, response: urllib3.BaseHTTPResponse, method: str, path: str, slot=None):
+        self.status, self.method, self.path = response.status, method, path
+        declared = declared_length(response.headers)
+        self.into = None
+        if 100 <= self.status < 200:
+            raise ProtocolError(f"{method} {path}: an interim answer {self.status} (no final answer is read after it)")
+        if self.status < 400 and slot is not None:
             if self.status != 200:
-                raise ProtocolError(f"{self.method} {self.path}: a query answered {self.status}")
+                raise ProtocolError(f"{method} {path}: a query answered {self.status}")
             self.into = slot(response.headers, declared)
 
-    def feed(self, chunk: bytes) -> bool:
-        end = self.got + len(chunk)
-        if self.into is not None:
-            if end > len(self.into):
-                raise ProtocolError(f"{self.method} {self.path}: answer longer than the {len(self.into)} "
-                                    f"bytes of the rows sent")
-            self.into[self.got:end] = chunk
-        elif self.limit is not None and end > self.limit:
-            self.kept += chunk[:self.limit - self.got]
-            self.got, self.cut = self.limit, True
-            return False
-        else:
-            self.kept += chunk
-        self.got = end
-        return True
-
-    def result(self) -> bytes:
+    def read(self, response: urllib3.BaseHTTPResponse) -> bytes:
         """The body kept (empty for a query's answer, which is in its slot); raises the
-        error of an error answer, or :class:`ProtocolError` for a query's answer cut short."""
-        if self.status >= 400:
-            raise from_answer(self.status, bytes(self.kept), self.method, self.path, self.cut)
-        if self.into is not None and self.got != len(self.into):
-            raise ProtocolError(f"{self.method} {self.path}: answer of {self.got} bytes, "
-                                f"{len(self.into)} expected")
-        return bytes(self.kept)
+        error of an error answer, or :class:`ProtocolError` for a query's answer of other
+        than its slot's length."""
+        if self.into is not None:
+            got, size = 0, len(self.into)
+            while got < size and (n := response.readinto(self.into[got:])):
+                got += n
+            if got < size:
+                raise ProtocolError(f"{self.method} {self.path}: answer of {got} bytes, {size} expected")
+            if response.read(1):
+                raise ProtocolError(f"{self.method} {self.path}: answer longer than the {size} bytes of the rows sent")
+            return b""
+        if self.status < 400:
+            return response.read()
+        kept = response.read(ERROR_BODY_LIMIT)
+        cut = len(kept) == ERROR_BODY_LIMIT and bool(response.read(1))
+        raise from_answer(self.status, kept, self.method, self.path, cut)
+
+
+def json_body(value) -> dict:
+    """Keyword arguments of a request whose body is ``value`` as JSON."""
+    return {"body": lambda: json.dumps(value).encode(), "headers": {"Content-Type": "application/json"}}
 
 
 def table_params(format: str, shape) -> dict:
@@ -153,11 +134,11 @@ def table_params(format: str, shape) -> dict:
 
 
 def create_request(material_id: str, spec, file, filename, description: str) -> dict:
-    """Keyword arguments of the httpx request creating a material from a spec or a file."""
+    """Keyword arguments of the request creating a material from a spec or a file."""
     if (spec is None) == (file is None):
         raise ValueError("give exactly one of spec or file")
     if spec is not None:
-        return {"json": {"id": material_id, "spec": spec, "description": description}}
+        return json_body({"id": material_id, "spec": spec, "description": description})
     if isinstance(file, (bytes, bytearray)):
         data = bytes(file)
     elif hasattr(file, "read"):
@@ -167,8 +148,9 @@ def create_request(material_id: str, spec, file, filename, description: str) -> 
             data = fh.read()
         filename = filename or str(file)
     name = (filename or "upload").replace("\\", "/").rsplit("/", 1)[-1]
-    return {"data": {"id": material_id, "description": description},
-            "files": {"file": (name, data, "application/octet-stream")}}
+    body, content_type = urllib3.encode_multipart_formdata(
+        {"id": material_id, "description": description, "file": (name, data, "application/octet-stream")})
+    return {"body": lambda: body, "headers": {"Content-Type": content_type}}
 
 
 def scene_body(materials, needs, channels) -> dict:

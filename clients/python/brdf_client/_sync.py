@@ -4,19 +4,18 @@ from __future__ import annotations
 
 import json
 import threading
-import time
 from concurrent.futures import ThreadPoolExecutor
 from functools import partial
 
-import httpx
 import numpy as np
 
 from . import _common as common
 from . import wire
+from ._http import HTTP
 
 
 class Client:
-    """Blocking client on one httpx connection pool (kept-alive connections, proxies from
+    """Blocking client on one urllib3 pool manager (kept-alive connections, proxies from
     the environment).
 
     Parameters
@@ -35,8 +34,8 @@ class Client:
                  chunk_rows: int = wire.DEFAULT_CHUNK, concurrency: int = 2):
         if int(chunk_rows) < 1 or int(concurrency) < 1:
             raise ValueError(f"chunk_rows ({chunk_rows}) and concurrency ({concurrency}) must be at least 1")
-        self.retries, self.chunk_rows, self.concurrency = int(retries), int(chunk_rows), int(concurrency)
-        self._http = httpx.Client(base_url=common.base_url(url), headers=common.headers(token), timeout=timeout)
+        self.chunk_rows, self.concurrency = int(chunk_rows), int(concurrency)
+        self._http = HTTP(url, token, timeout, retries, self.concurrency)
         self._pool: ThreadPoolExecutor | None = None
         self._pool_lock = threading.Lock()
 
@@ -52,26 +51,6 @@ class Client:
 
     def __exit__(self, *exc):
         self.close()
-
-    def _request(self, method: str, path: str, reading=common.Reading, retry_all: bool = True, body=None,
-                 **kw) -> bytes:
-        """Send one request, again after connection errors (``body()`` makes its content
-        for each attempt), and read its answer through ``reading(response)``; an answer
-        not read to its end is closed with its connection."""
-        attempt = 0
-        while True:
-            try:
-                if body is not None:
-                    kw["content"] = body()
-                with self._http.stream(method, path, **kw) as response:
-                    answer = reading(response)
-                    for chunk in response.iter_raw():
-                        if not answer.feed(chunk):
-                            break
-                    return answer.result()
-            except httpx.TransportError as e:
-                time.sleep(common.backoff(e, attempt, self.retries, retry_all, method, path))
-                attempt += 1
 
     def _query(self, op: str, material: str, a, b, params=None):
         a, b, n = common.query_sides(op, a, b)
@@ -97,13 +76,13 @@ class Client:
 
                 def body(rows=rows, pack_next=pack_next):
                     yield wire.as_bytes(rows)  # no copy of ours
-                    pack_next()  # resumed once httpx has written the rows, before the answer is read
+                    pack_next()  # resumed once urllib3 has written the rows, before the answer is read
 
                 if stop.is_set():
                     return
                 try:
-                    self._request("POST", path, lambda r, span=span: common.Reading(r, partial(answer.slot, span)),
-                                   body=body, params=params, headers=common.rows_headers(rows))
+                    self._http.request("POST", path, partial(common.Reading, slot=partial(answer.slot, span)),
+                                   body=body, params=params, headers=common.rows_headers(len(rows)))
                 except BaseException:
                     stop.set()
                     raise
@@ -147,32 +126,33 @@ class Client:
 
     # -- catalog ------------------------------------------------------------------------
     def health(self) -> dict:
-        return json.loads(self._request("GET", "/healthz"))
+        return json.loads(self._http.request("GET", "/healthz"))
 
     def models(self) -> list[dict]:
-        return json.loads(self._request("GET", "/v1/models"))
+        return json.loads(self._http.request("GET", "/v1/models"))
 
     def materials(self) -> list[dict]:
-        return json.loads(self._request("GET", "/v1/materials"))
+        return json.loads(self._http.request("GET", "/v1/materials"))
 
     def material(self, material: str) -> dict:
-        return json.loads(self._request("GET", f"/v1/materials/{common.quote(material)}"))
+        return json.loads(self._http.request("GET", f"/v1/materials/{common.quote(material)}"))
 
     def create(self, material_id: str, spec: dict | None = None, file=None, filename: str | None = None,
                description: str = "") -> dict:
         """Create a material from a ``spec``, or from a ``file`` (path, bytes or binary file)."""
         kw = common.create_request(material_id, spec, file, filename, description)
-        return json.loads(self._request("POST", "/v1/materials", retry_all=False, **kw))
+        return json.loads(self._http.request("POST", "/v1/materials", retry_all=False, **kw))
 
     def delete(self, material_id: str) -> None:
-        self._request("DELETE", f"/v1/materials/{common.quote(material_id)}", retry_all=False)
+        self._http.request("DELETE", f"/v1/materials/{common.quote(material_id)}", retry_all=False)
 
     def scene(self, materials, needs=("eval", "sample", "pdf"), channels="rgb") -> dict:
         """Prepare exactly these materials for these operations; returns the server's report."""
-        return json.loads(self._request("POST", "/v1/scenes", json=common.scene_body(materials, needs, channels)))
+        return json.loads(self._http.request("POST", "/v1/scenes", **common.json_body(common.scene_body(materials, needs,
+                                                                                                 channels))))
 
     def table(self, material: str, format: str = "exr", shape=None, path=None) -> bytes:
         """The material as a table file (``exr`` or ``merl``); written to ``path`` if given."""
-        data = self._request("GET", f"/v1/materials/{common.quote(material)}/table",
+        data = self._http.request("GET", f"/v1/materials/{common.quote(material)}/table",
                              params=common.table_params(format, shape))
         return common.write_table(data, path)

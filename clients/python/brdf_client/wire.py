@@ -17,6 +17,8 @@ import numpy as np
 from .errors import ProtocolError
 
 MEDIA_TYPE = "application/octet-stream"
+#: bytes of one request row (six float32)
+ROW_BYTES = 6 * 4
 #: rows per request when a batch is split (the server's limit is far larger)
 DEFAULT_CHUNK = 1 << 18
 
@@ -84,7 +86,7 @@ _NUMBER = re.compile(r"[0-9]{1,12}")
 def _number(headers, name: str) -> int:
     """The one decimal value of header ``name``; a missing, repeated or malformed one is a
     protocol error."""
-    values = headers.get_list(name)
+    values = headers.getlist(name)
     if len(values) != 1 or not _NUMBER.fullmatch(values[0].strip()):
         raise ProtocolError(f"answer header {name}: expected one decimal number, got {values!r:.80}")
     return int(values[0])
