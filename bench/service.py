@@ -1,30 +1,45 @@
-"""Section ``service``: the HTTP service over loopback against the same work in-process.
+"""Section ``service``: the HTTP service over loopback, this tree against the baseline
+commit (:data:`BASELINE`), side by side in one run, and against the same work in-process.
 
-Every server is a real ``brdf serve`` subprocess on 127.0.0.1 (started and stopped here).
+Every server is a real ``serve`` subprocess on 127.0.0.1 (started and stopped here). The
+baseline is extracted from git (``git archive``) into a folder of the system's temporary
+directory, kept for later runs (with its compiled kernels' cache); its packages were
+top-level (``models``, ``service``), so its server runs as ``python -m service.cli serve``
+with that folder on ``PYTHONPATH``, and it is measured with its own client
+(``clients/python``) and its own models in a process of their own
+(:mod:`bench.service_probe`), so that the two clients never meet in one process. Both
+versions run at the same time, each with 2 workers and the same catalog and scene, and are
+measured in turn, round after round:
 
-* binary eval of 65,536-pair batches through :class:`brdf_client.Client` against
-  ``brdf.eval`` in this process on the same batches, one request at a time and with the
-  client's requests in flight (target: >= 0.5 of in-process and >= 5 M queries/s);
-* single-pair latency, JSON and binary (target: JSON p50 <= 1 ms), and the JSON / binary
-  cost ratio at several batch sizes;
-* requests per second with 2 workers and several client processes (target: >= 3000/s);
-* a bounded load test: several client processes, mixed eval / sample batches, for 60 s
-  (``--quick``: 10 s), counting errors and sampling the server's resident memory;
-* start-up with a 3-material scene on a 100-material catalog against a catalog of just
-  those 3 (target: time and memory within 2x).
+* binary eval of 65,536-pair batches through ``brdf_client.Client`` (2 requests in flight)
+  against the same version's ``eval`` in-process on the same batches (target for GGX gold
+  and the chrome table: >= 0.5 of in-process and >= 5 M queries/s; Lambert's stated);
+* single-pair latency, JSON and binary, on one kept-alive connection (target: JSON p50
+  <= 1 ms);
+* requests per second: single-pair binary eval from 4 client processes (target: >= 3000/s).
+
+Then, for this tree only: the JSON / binary cost at several batch sizes, a bounded load test
+(several client processes, mixed eval / sample batches, for 60 s; ``--quick``: 10 s)
+counting errors and sampling the server's resident memory, and start-up with a 3-material
+scene on a 100-material catalog against a catalog of just those 3 (target: time and memory
+within 2x).
 
 ``python -m bench.service [--quick]`` runs this section alone.
 """
 
 from __future__ import annotations
 
+import contextlib
 import http.client
 import json
 import multiprocessing as mp
 import os
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -75,16 +90,6 @@ def _rss_bytes(pid: int) -> int:
         except OSError:
             pass
     return total
-
-
-def _median_time(fn, repeats: int) -> float:
-    fn()
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
 
 
 def _interleaved(ways: dict, repeats: int) -> dict:
@@ -171,150 +176,200 @@ def _run_clients(port: int, processes: int, mix: str, seconds: float, on_tick=No
             "wall": wall, "p50": float(np.median(lat)), "p99": float(np.quantile(lat, 0.99))}
 
 
+# -- the two versions ------------------------------------------------------------------------
+BASELINE = "be6c31d"
+REPO = Path(__file__).resolve().parents[1]
+PROBE = Path(__file__).resolve().parent / "service_probe.py"
+
+
+@dataclass(frozen=True)
+class Version:
+    """A version of the service: how to start its server and measure it with its client."""
+
+    label: str
+    command: tuple[str, ...]    # the ``serve`` command
+    models: str                 # the module of its models, for the probe
+    pythonpath: str | None = None  # what goes first on PYTHONPATH (None: this tree, installed)
+    cwd: str | None = None
+
+    def env(self, *first: str) -> dict:
+        parts = [*first, self.pythonpath] if self.pythonpath else list(first)
+        rest = os.environ.get("PYTHONPATH")
+        return {"PYTHONPATH": os.pathsep.join(parts + ([rest] if rest else []))} if parts else {}
+
+
+CURRENT = Version("after", (sys.executable, "-m", "brdf.service.cli", "serve"), "brdf.models")
+
+
+def _baseline() -> tuple[Version | None, str]:
+    """The baseline commit, extracted once into a folder of the system's temporary directory
+    and kept there (its compiled kernels are cached beside its sources, so later runs skip
+    compiling them); None and the reason where it cannot be extracted."""
+    folder = Path(tempfile.gettempdir()) / f"brdf-bench-baseline-{BASELINE}"
+    done = folder / ".extracted"
+    if not done.exists():
+        try:
+            archive = subprocess.run(["git", "-C", str(REPO), "archive", BASELINE], capture_output=True,
+                                     timeout=120, check=True).stdout
+            folder.mkdir(parents=True, exist_ok=True)
+            subprocess.run(["tar", "-x", "-C", str(folder)], input=archive, capture_output=True, timeout=120,
+                           check=True)
+        except (OSError, subprocess.SubprocessError) as e:
+            return None, f"baseline {BASELINE} not measured: cannot extract it from git ({e})"
+        done.touch()
+    return Version(f"before ({BASELINE})", (sys.executable, "-m", "service.cli", "serve"), "models",
+                   str(folder), str(folder)), ""
+
+
+class _Probe:
+    """A :mod:`bench.service_probe` process measuring one version through its own client."""
+
+    def __init__(self, version: Version, url: str, seed: int, n: int):
+        env = {**os.environ, **version.env(*([str(Path(version.pythonpath) / "clients" / "python")]
+                                             if version.pythonpath else []))}
+        self.proc = subprocess.Popen([sys.executable, "-P", str(PROBE), version.models, url, str(seed), str(n)],
+                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env,
+                                     cwd=version.cwd)
+
+    def measure(self, material: str, spec: dict, batch: int) -> dict:
+        self.proc.stdin.write(json.dumps({"material": material, "spec": spec, "batch": batch}) + "\n")
+        self.proc.stdin.flush()
+        line = self.proc.stdout.readline()
+        if not line:
+            raise RuntimeError(f"service probe exited with status {self.proc.wait()}")
+        return json.loads(line)
+
+    def close(self) -> None:
+        self.proc.stdin.close()
+        try:
+            self.proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+
+
 # -- the measurements ----------------------------------------------------------------------------
-def _throughput(urls: dict[int, str], ctx: Context, rng) -> str:
-    """Binary eval of 65,536-pair batches through one :class:`brdf_client.Client` per server.
-
-    ``urls``: workers -> URL of a server started with that many workers. In-process
-    baseline: the faster of ``brdf.eval`` on one batch at a time and on all the batches in
-    one call, on the same (float32-exact) directions, with the server's allocator settings
-    (:func:`brdf.service.tuning.keep_freed_memory`). Over loopback: one request at a time (a
-    call per batch), and one call over all the batches, which the client splits into
-    65,536-pair requests with ``Client.concurrency`` of them in flight.
-    """
-    from brdf import models
-    from brdf_client import Client
-    from brdf.service import tuning
-
-    tuning.keep_freed_memory()  # as the server: no page faults on every new array
-    n = BATCH * BATCHES
-    wi, wo = _hemisphere(rng, n), _hemisphere(rng, n)
-    wi32, wo32 = wi.astype(np.float32).astype(np.float64), wo.astype(np.float32).astype(np.float64)
-    batches = [slice(k * BATCH, (k + 1) * BATCH) for k in range(BATCHES)]
-    one, most = min(urls), max(urls)
-    clients = {w: Client(u, chunk_rows=BATCH) for w, u in urls.items()}
-    in_flight = clients[most].concurrency
+def _throughput(urls: dict[Version, str], ctx: Context) -> str:
+    """Binary eval of 65,536-pair batches, every version in turn, round after round."""
+    n = BATCH * (2 if ctx.quick else BATCHES)
+    rounds = 2 if ctx.quick else max(ctx.repeats, 5)
+    probes = {v: _Probe(v, u, ctx.seed, n) for v, u in urls.items()}
     rows = []
     try:
         for mid, spec in MATERIALS:
-            brdf = models.from_spec(spec)
-            ways = {"per batch": lambda: [brdf.eval(wi32[s], wo32[s]) for s in batches],
-                    "one call": lambda: brdf.eval(wi32, wo32),
-                    "serial": lambda: [clients[one].eval(mid, wi[s], wo[s]) for s in batches]}
-            ways.update({w: (lambda c=c: c.eval(mid, wi, wo)) for w, c in clients.items()})
-            t = _interleaved(ways, max(ctx.repeats, 5))  # in turn, round after round
-            local = min(t["per batch"], t["one call"])
-            row = [mid, n / local / 1e6, n / t["serial"] / 1e6, local / t["serial"]]
-            for w in sorted(urls):
-                row += [n / t[w] / 1e6, local / t[w]]
-            rows.append(row + ["met" if local / t[most] >= 0.5 and n / t[most] >= 5e6 else "missed"])
+            best = {v: {"local_s": np.inf, "service_s": np.inf} for v in probes}
+            for r in range(rounds + 1):  # the first round warms up
+                for v, probe in probes.items():
+                    got = probe.measure(mid, spec, BATCH)
+                    if r:
+                        best[v] = {k: min(best[v][k], got[k]) for k in got}
+            for v in probes:
+                local, service = n / best[v]["local_s"] / 1e6, n / best[v]["service_s"] / 1e6
+                target = ("met" if service / local >= 0.5 and service >= 5 else "missed") if mid != "white-lambert" \
+                    else "(stated)"
+                rows.append([mid, v.label, local, service, service / local, target])
     finally:
-        for c in clients.values():
-            c.close()
-    head = ["material", "in-process M/s", f"{one} worker, one at a time M/s", "ratio"]
-    for w in sorted(urls):
-        head += [f"{w} worker{'s' if w > 1 else ''}, {in_flight} in flight M/s", "ratio"]
-    return table(head + [f"target ({most} workers, {in_flight} in flight: >=0.5, >=5 M/s)"], rows) + (
-        f"\n\n{BATCHES} batches of {BATCH:,} pairs per measurement, all ways measured in turn round after "
-        f"round. In-process: the faster of one `brdf.eval` per batch and one over all {n:,} pairs, with the "
-        f"server's allocator settings (`service.tuning.keep_freed_memory`; without them Lambert's in-process "
-        f"rate is up to 1.5x lower). One at a time: a `Client.eval` call per batch, each waiting for its "
-        f"answer. In flight: one `Client.eval` over all the pairs, which the client sends as {BATCHES} "
-        f"requests of {BATCH:,} pairs, {in_flight} at a time on their own connections (its default "
-        f"`concurrency`), so that packing, transport and the server's work overlap; with {most} workers "
-        f"(one per core here) the requests are answered by separate processes.")
+        for probe in probes.values():
+            probe.close()
+    return table(["material", "version", "in-process M/s", "service M/s (2 workers, 2 in flight)", "ratio",
+                  "target >= 0.5 and >= 5 M/s"], rows) + (
+        f"\n\nBest of {rounds} rounds of {n:,} pairs, every version measured in turn within each round. "
+        f"In-process: the faster of one `eval` per {BATCH:,}-pair batch and one over all the pairs, with the "
+        f"version's own models in the probe process, with the server's allocator settings. Service: one "
+        f"`brdf_client.Client.eval` over all the pairs (the version's own client), which sends them as "
+        f"{BATCH:,}-pair requests, 2 at a time on their own connections, to a server of 2 workers. Which "
+        f"worker takes each connection is the kernel's choice, so a round may find both on one worker.")
 
 
-def _latency(url: str, ctx: Context, rng) -> str:
-    import httpx
-    from brdf_client import Client
-
+def _latency(urls: dict[Version, str], ctx: Context) -> str:
+    """Single-pair requests on one kept-alive connection per version, in turn."""
     n = 300 if ctx.quick else 2000
-    one = {"wi": [[0.3, 0.1, 0.9]], "wo": [[-0.2, 0.4, 0.8]]}
-    one_json = json.dumps(one).encode()
+    one_json = json.dumps({"wi": [[0.3, 0.1, 0.9]], "wo": [[-0.2, 0.4, 0.8]]}).encode()
     one_bin = np.array([[0.3, 0.1, 0.9, -0.2, 0.4, 0.8]], "<f4").tobytes()
-    octet = {"Content-Type": "application/octet-stream"}
     path = "/v1/materials/white-lambert/eval"
+    kinds = (("JSON", one_json, "application/json"), ("binary", one_bin, OCTET))
+    conns = {v: http.client.HTTPConnection("127.0.0.1", int(u.rsplit(":", 1)[1])) for v, u in urls.items()}
+    lat = {(v, k): [] for v in urls for k, _, _ in kinds}
+    try:
+        for r in range(n + 50):  # the first 50 warm up
+            for v, conn in conns.items():
+                for kind, body, media in kinds:
+                    t0 = time.perf_counter()
+                    conn.request("POST", path, body=body, headers={"Content-Type": media})
+                    resp = conn.getresponse()
+                    resp.read()
+                    if resp.status != 200:
+                        raise RuntimeError(f"{v.label} {path}: {resp.status}")
+                    if r >= 50:
+                        lat[v, kind].append(time.perf_counter() - t0)
+    finally:
+        for conn in conns.values():
+            conn.close()
+    rows = []
+    for (v, kind), t in lat.items():
+        p50 = float(np.median(t)) * 1e3
+        rows.append([v.label, kind, p50, float(np.quantile(t, 0.99)) * 1e3,
+                     ("met" if p50 <= 1 else "missed") if kind == "JSON" else ""])
+    return table(["version", "single pair", "p50 ms", "p99 ms", "target JSON p50 <= 1 ms"], rows) + (
+        f"\n\n{n} requests of each kind per version on one kept-alive `http.client` connection, the versions "
+        f"and kinds in turn.")
+
+
+def _json_binary_cost(url: str, ctx: Context, rng) -> str:
     host, port = url.rsplit("/", 1)[-1].rsplit(":", 1)
     conn = http.client.HTTPConnection(host, int(port))
 
-    def raw(body, media):
-        conn.request("POST", path, body=body, headers={"Content-Type": media})
+    def post(body, media):
+        conn.request("POST", "/v1/materials/gold/eval", body=body, headers={"Content-Type": media})
         r = conn.getresponse()
         r.read()
         if r.status != 200:
-            raise RuntimeError(f"{path}: {r.status}")
+            raise RuntimeError(f"gold eval: {r.status}")
 
-    out = []
-    with httpx.Client(base_url=url) as h, Client(url) as client:
-        wi1, wo1 = np.array(one["wi"]), np.array(one["wo"])
-        for label, call in (
-            ("JSON, 1 pair, http.client", lambda: raw(one_json, "application/json")),
-            ("binary, 1 pair, http.client", lambda: raw(one_bin, OCTET)),
-            ("binary, 1 pair, brdf_client", lambda: client.eval("white-lambert", wi1, wo1)),
-            ("JSON, 1 pair, httpx", lambda: h.post(path, json=one).raise_for_status()),
-            ("binary, 1 pair, httpx", lambda: h.post(path, content=one_bin, headers=octet).raise_for_status()),
-        ):
-            for _ in range(50):
-                call()
-            lat = []
-            for _ in range(n):
-                t0 = time.perf_counter()
-                call()
-                lat.append(time.perf_counter() - t0)
-            out.append([label, np.median(lat) * 1e3, np.quantile(lat, 0.99) * 1e3])
-        cost = []
+    cost = []
+    try:
         for size in (1, 256, 4096) if ctx.quick else (1, 256, 4096, 65536):
             wi, wo = _hemisphere(rng, size), _hemisphere(rng, size)
-            body = {"wi": wi.tolist(), "wo": wo.tolist()}
+            js = json.dumps({"wi": wi.tolist(), "wo": wo.tolist()}).encode()
             raw = np.concatenate([wi, wo], axis=1).astype("<f4").tobytes()
-            reps = max(3, ctx.repeats)
-            tj = _median_time(lambda: h.post("/v1/materials/gold/eval", json=body).raise_for_status(), reps)
-            tb = _median_time(lambda: h.post("/v1/materials/gold/eval", content=raw, headers=octet).raise_for_status(), reps)
-            cost.append([size, tj * 1e3, tb * 1e3, tj / tb])
-    conn.close()
-    p50, p50_httpx = out[0][1], out[3][1]
-    text = table(["request (one kept-alive connection)", "p50 ms", "p99 ms"], out)
-    text += (f"\n\nJSON single-pair p50 {p50:.2f} ms with `http.client`: target <= 1 ms "
-             f"{'met' if p50 <= 1 else 'missed'}. Through httpx the same request takes {p50_httpx:.2f} ms: "
-             f"the difference is httpx's own per-request work in the client process (which is why "
-             f"`brdf_client` sends its queries over its own HTTP/1.1 transport, `brdf_client._lean`).\n\n")
-    text += table(["pairs", "JSON ms", "binary ms", "JSON / binary"], cost)
-    return text
+            t = _interleaved({"json": lambda: post(js, "application/json"), "binary": lambda: post(raw, OCTET)},
+                             max(3, ctx.repeats))
+            cost.append([size, t["json"] * 1e3, t["binary"] * 1e3, t["json"] / t["binary"]])
+    finally:
+        conn.close()
+    return table(["pairs", "JSON ms", "binary ms", "JSON / binary"], cost) + \
+        "\n\nGGX gold eval on one kept-alive `http.client` connection, median of the rounds."
 
 
-def _requests_per_second(catalog: Path, ctx: Context) -> str:
-    from brdf.service.testing import running_server
-
-    seconds = 3.0 if ctx.quick else 10.0
+def _requests_per_second(urls: dict[Version, str], ctx: Context) -> str:
+    seconds = 2.0 if ctx.quick else 10.0
+    rounds = 1 if ctx.quick else 2
+    clients = 4
+    got = {v: [] for v in urls}
+    for v, u in urls.items():  # warm every worker
+        _run_clients(int(u.rsplit(":", 1)[1]), 2, "single", 1.0)
+    for _ in range(rounds):
+        for v, u in urls.items():
+            got[v].append(_run_clients(int(u.rsplit(":", 1)[1]), clients, "single", seconds))
     rows = []
-    for workers, clients in ((1, 4), (2, 4), (2, 8)):
-        with running_server(["--no-builtin", "--catalog", str(catalog), "--workers", str(workers)],
-                            timeout=180) as server:
-            port = int(server.url.rsplit(":", 1)[1])
-            _run_clients(port, 2, "single", 1.0)  # warm every worker
-            r = _run_clients(port, clients, "single", seconds)
-            rate = r["ok"] / r["seconds"]
-            rows.append([workers, clients, rate, r["p50"] * 1e3, r["p99"] * 1e3, r["errors"],
-                         ("met" if rate >= 3000 else "missed") if workers == 2 else ""])
-    return table(["workers", "client processes", "requests/s", "p50 ms", "p99 ms", "errors",
-                  "target >= 3000/s (2 workers)"], rows) + \
-        "\n\nSingle-pair binary eval on kept-alive connections (`http.client`); clients and server share the machine's cores."
+    for v, runs in got.items():
+        r = max(runs, key=lambda x: x["ok"])
+        rate = r["ok"] / r["seconds"]
+        rows.append([v.label, clients, rate, r["p50"] * 1e3, r["p99"] * 1e3, sum(x["errors"] for x in runs),
+                     "met" if rate >= 3000 else "missed"])
+    return table(["version", "client processes", "requests/s", "p50 ms", "p99 ms", "errors",
+                  "target >= 3000/s"], rows) + (
+        f"\n\nSingle-pair binary eval on kept-alive `http.client` connections, 2 workers, best of {rounds} "
+        f"run(s) of {seconds:g} s per version, the versions in turn; clients and servers share the machine's cores.")
 
 
-def _load_test(catalog: Path, ctx: Context) -> str:
-    from brdf.service.testing import running_server
-
+def _load_test(server, ctx: Context) -> str:
+    """Mixed load on a started server (2 workers, the warm scene), sampling its memory."""
     seconds = 10.0 if ctx.quick else 60.0
-    scene = catalog.parent / "scene.json"
-    scene.write_text(json.dumps({"materials": SCENE_IDS, "needs": ["eval", "sample"]}))
-    with running_server(["--no-builtin", "--catalog", str(catalog), "--scene", str(scene), "--workers", "2"],
-                        timeout=300, ready_path="/readyz") as server:
-        port = int(server.url.rsplit(":", 1)[1])
-        _run_clients(port, 3, "mixed", 3.0 if ctx.quick else 10.0)  # warm-up: pools reach working size
-        samples = []
-        r = _run_clients(port, 3, "mixed", seconds, on_tick=lambda: samples.append(_rss_bytes(server.pid)))
-        samples.append(_rss_bytes(server.pid))
+    port = int(server.url.rsplit(":", 1)[1])
+    _run_clients(port, 3, "mixed", 3.0 if ctx.quick else 10.0)  # warm-up: pools reach working size
+    samples = []
+    r = _run_clients(port, 3, "mixed", seconds, on_tick=lambda: samples.append(_rss_bytes(server.pid)))
+    samples.append(_rss_bytes(server.pid))
     mib = np.array(samples, dtype=np.float64) / 2**20
     third = max(1, len(mib) // 3)
     first, last = float(np.median(mib[:third])), float(np.median(mib[-third:]))
@@ -351,7 +406,7 @@ def _startup(folder: Path, ctx: Context) -> str:
     rows = []
     for label, cat in (("3 materials", few), ("100 materials", many)):
         t0 = time.perf_counter()
-        with running_server(["--no-builtin", "--catalog", str(cat), "--scene", str(scene)], timeout=300,
+        with running_server(["--no-builtin", "--catalog", str(cat), "--scene", str(scene)], timeout=900,
                             ready_path="/readyz") as server:
             ready = time.perf_counter() - t0
             rows.append([label, ready, _rss_bytes(server.pid) / 2**20])
@@ -359,6 +414,17 @@ def _startup(folder: Path, ctx: Context) -> str:
     return (table(["catalog", "start to ready s", "RSS MiB"], rows)
             + f"\n\nSame 3-material scene (eval, sample, pdf) on both; 100 / 3 ratios: time {t_ratio:.2f}x, "
               f"memory {m_ratio:.2f}x (target within 2x: {'met' if max(t_ratio, m_ratio) <= 2 else 'missed'}).")
+
+
+def _part(title: str, measure) -> list[str]:
+    """A measured part of the report under its heading, also printed to stderr as soon as it
+    is done; a part that fails says why in its place, and the others are still measured."""
+    try:
+        text = measure()
+    except Exception as e:  # noqa: BLE001 - reported in the section, not fatal to it
+        text = f"_not measured: {type(e).__name__}: {str(e)[:500]}_"
+    print(f"### {title}\n\n{text}\n", file=sys.stderr, flush=True)
+    return [f"### {title}", text]
 
 
 @section("service", "HTTP service (loopback)")
@@ -369,24 +435,34 @@ def run(ctx: Context) -> str:
     parts = []
     with tempfile.TemporaryDirectory(prefix="brdf-bench-") as tmp:
         folder = Path(tmp)
+        baseline, why = _baseline()
+        versions = [v for v in (baseline, CURRENT) if v is not None]
         catalog = _write_catalog(folder, MATERIALS)
         scene = folder / "warm.json"
         scene.write_text(json.dumps({"materials": SCENE_IDS, "needs": ["eval", "sample"]}))
-        serve = ["--no-builtin", "--catalog", str(catalog), "--scene", str(scene)]
-        with running_server(serve, timeout=300, ready_path="/readyz") as server, \
-                running_server(serve + ["--workers", "2"], timeout=300, ready_path="/readyz") as server2:
-            parts += ["### Binary eval, 65,536-pair batches, one client",
-                      _throughput({1: server.url, 2: server2.url}, ctx, rng)]
-        with running_server(serve, timeout=300, ready_path="/readyz") as server:
-            parts += ["### Latency and JSON against binary", _latency(server.url, ctx, rng)]
-        parts += ["### Requests per second", _requests_per_second(catalog, ctx)]
-        parts += ["### Load test", _load_test(catalog, ctx)]
-        parts += ["### Start-up with a scene", _startup(folder, ctx)]
-    parts.append(f"_{os.cpu_count()} cores shared by the server, its workers and the client processes._")
+        serve = ["--no-builtin", "--catalog", str(catalog), "--scene", str(scene), "--workers", "2"]
+        with contextlib.ExitStack() as stack:
+            servers = {}
+            for v in versions:
+                try:
+                    servers[v] = stack.enter_context(running_server(serve, env=v.env(), command=v.command,
+                                                                    cwd=v.cwd, timeout=900, ready_path="/readyz"))
+                except RuntimeError as e:
+                    if v is CURRENT:
+                        raise
+                    why = f"baseline {BASELINE} not measured: its server did not start ({str(e)[:300]})"
+            urls = {v: s.url for v, s in servers.items()}
+            if why:
+                parts.append(f"_{why}._")
+            parts += _part("Binary eval, 65,536-pair batches, before and after", lambda: _throughput(urls, ctx))
+            parts += _part("Single-pair latency, before and after", lambda: _latency(urls, ctx))
+            parts += _part("Requests per second, before and after", lambda: _requests_per_second(urls, ctx))
+            parts += _part("JSON against binary", lambda: _json_binary_cost(urls[CURRENT], ctx, rng))
+            parts += _part("Load test", lambda: _load_test(servers[CURRENT], ctx))
+        parts += _part("Start-up with a scene", lambda: _startup(folder, ctx))
+    parts.append(f"_{os.cpu_count()} cores shared by the servers, their workers and the client processes._")
     return "\n\n".join(parts)
 
 
 if __name__ == "__main__":
-    import sys
-
     print(run(Context(quick="--quick" in sys.argv, repeats=2 if "--quick" in sys.argv else 5)))

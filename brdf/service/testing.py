@@ -64,20 +64,20 @@ def wait_healthy(url: str, timeout: float, proc: subprocess.Popen | None = None,
 
 @contextlib.contextmanager
 def running_server(args=(), env=None, timeout: float = 60.0, ready_path: str = "/healthz",
-                   command=None, port: int | None = None):
+                   command=None, port: int | None = None, cwd=None):
     """Run ``brdf serve --host 127.0.0.1 --port P *args``; yield a :class:`Running`; stop it.
 
     ``command`` replaces the default ``python -m brdf.service.cli serve`` (e.g. the installed
-    ``brdf`` script). With several workers (``--workers N`` or ``BRDF_WORKERS``) it also
-    waits until every worker has logged that it is ready, so that connections opened
-    next can be spread over all of them. The process is always terminated (killed after
-    10 s).
+    ``brdf`` script), run in ``cwd`` (default: this process's folder). With several workers
+    (``--workers N`` or ``BRDF_WORKERS``) it also waits until every worker has logged that it
+    is ready, so that connections opened next may go to any of them. The process is always
+    terminated (killed after 10 s).
     """
     port = port or free_port()
     base = list(command) if command else [sys.executable, "-m", "brdf.service.cli", "serve"]
     full_env = {**os.environ, **(env or {})}
     log = tempfile.TemporaryFile()  # a file, not a pipe: a chatty server never blocks on it
-    proc = subprocess.Popen([*base, "--host", "127.0.0.1", "--port", str(port), *args], env=full_env,
+    proc = subprocess.Popen([*base, "--host", "127.0.0.1", "--port", str(port), *args], env=full_env, cwd=cwd,
                             stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT)
     try:
         url = f"http://127.0.0.1:{port}"
