@@ -30,47 +30,50 @@ class MerlFormatError(ValueError):
     """A file that is not a valid MERL ``.binary`` (the message names the file)."""
 
 
-def _dims_from_header(path, header: bytes, size: int):
+def _dims_from_header(name, header: bytes, size: int):
     if len(header) < HEADER_BYTES:
-        raise MerlFormatError(f"{path}: not a MERL .binary file: {size} bytes, shorter than the 12-byte header")
+        raise MerlFormatError(f"{name}: not a MERL .binary file: {size} bytes, shorter than the 12-byte header")
     dims = tuple(int(x) for x in np.frombuffer(header[:HEADER_BYTES], dtype="<i4"))
     if dims != MERL_SHAPE:
         raise MerlFormatError(
-            f"{path}: not a MERL .binary file: header dimensions {list(dims)}, expected {list(MERL_SHAPE)}")
+            f"{name}: not a MERL .binary file: header dimensions {list(dims)}, expected {list(MERL_SHAPE)}")
     expected = HEADER_BYTES + 3 * 8 * int(np.prod(dims))
     if size != expected:
-        raise MerlFormatError(f"{path}: truncated or padded MERL file: {size} bytes, expected {expected}")
+        raise MerlFormatError(f"{name}: truncated or padded MERL file: {size} bytes, expected {expected}")
     return dims
 
 
-def read_raw(path) -> np.ndarray:
-    """The stored float64 values as (3, n_theta_h, n_theta_d, n_phi_d), checked."""
+def read_raw(path, name: str | None = None) -> np.ndarray:
+    """The stored float64 values as (3, n_theta_h, n_theta_d, n_phi_d), checked; errors
+    name the file ``name`` (default: the path)."""
     path = os.fspath(path)
+    name = path if name is None else name
     try:
-        size = os.path.getsize(path)
         with open(path, "rb") as f:
+            size = os.fstat(f.fileno()).st_size
             header = f.read(HEADER_BYTES)
-            dims = _dims_from_header(path, header, size)
+            dims = _dims_from_header(name, header, size)
             raw = np.fromfile(f, dtype="<f8", count=3 * int(np.prod(dims)))
     except OSError as e:
-        raise MerlFormatError(f"{path}: cannot read: {e.strerror or e}") from None
+        raise MerlFormatError(f"{name}: cannot read: {e.strerror or e}") from None
     if raw.size != 3 * int(np.prod(dims)):
-        raise MerlFormatError(f"{path}: truncated MERL file")
+        raise MerlFormatError(f"{name}: truncated MERL file")
     raw = raw.reshape((3,) + dims)
     if not np.all(np.isfinite(raw)):
         bad = int(np.count_nonzero(~np.isfinite(raw)))
-        raise MerlFormatError(f"{path}: invalid MERL content: {bad} values are NaN or infinite")
+        raise MerlFormatError(f"{name}: invalid MERL content: {bad} values are NaN or infinite")
     return raw
 
 
-def read(path, interpolation: str = "linear") -> HalfAngleTable:
-    """Load a MERL ``.binary`` file as a :class:`HalfAngleTable` (f in 1/sr)."""
-    raw = read_raw(path)
+def read(path, interpolation: str = "linear", name: str | None = None) -> HalfAngleTable:
+    """Load a MERL ``.binary`` file as a :class:`HalfAngleTable` (f in 1/sr); errors name
+    the file ``name`` (default: the path), as does the table's source."""
+    raw = read_raw(path, name)
     values = np.empty(raw.shape[1:] + (3,))
     for c in range(3):
         values[..., c] = raw[c] * SCALES[c]
     table = HalfAngleTable(values, theta_h="sqrt", interpolation=interpolation,
-                           source={"file": os.path.basename(os.fspath(path))}, path=os.fspath(path))
+                           source={"file": os.path.basename(os.fspath(path) if name is None else name)}, path=os.fspath(path))
     table._raw_merl = raw
     return table
 
