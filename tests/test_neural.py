@@ -163,6 +163,16 @@ def test_metadata(lambert_fit, lambert_file):
     assert v["E"] == pytest.approx(lambert_fit.validation["E"]) and v["log_error"] >= 0
 
 
+def test_a_fit_file_passes_the_upload_check(lambert_fit, lambert_file):
+    """What ``brdf fit`` writes is what an upload may be (tests/test_hostile_files.py: what
+    it may not be)."""
+    from brdf.tabulate.neural import validate
+
+    meta = validate.check_upload(lambert_file, "lambert.onnx")
+    assert meta == onnx_export.read_metadata(lambert_file)
+    assert meta["hidden"] == ",".join(map(str, TINY["hidden"]))
+
+
 def test_bad_files_give_a_clear_error(tmp_path, lambert_file):
     junk = tmp_path / "junk.onnx"
     junk.write_bytes(b"this is not onnx")

@@ -34,6 +34,12 @@ import numpy as np
 
 FORMAT_VERSION = "1"
 OPSET = 18
+#: the operators :func:`build_model` writes, all in the default domain: the only ones an
+#: uploaded fit may use (:mod:`.validate`)
+OPERATORS = frozenset({
+    "Add", "And", "Cast", "Concat", "Div", "Equal", "Exp", "Gemm", "Greater", "IsInf", "IsNaN", "Less",
+    "Max", "Mul", "Not", "Or", "Reciprocal", "ReduceSum", "Relu", "Split", "Sqrt", "Sub", "Where",
+})
 #: the metadata keys every file of this format carries
 METADATA_KEYS = ("format_version", "source", "channels", "parameters", "hidden", "loss", "validation")
 
