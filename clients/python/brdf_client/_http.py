@@ -32,14 +32,19 @@ _REFUSED = (u3.NewConnectionError, u3.ConnectTimeoutError, u3.ProxyError)
 _DROPPED = (u3.ProtocolError,)
 #: urllib3 errors that are the server's breach of HTTP/1.1
 _MALFORMED = (u3.InvalidHeader, u3.HeaderParsingError)
+#: connections kept alive at least (more when a client's concurrency asks for more), so
+#: that a client called from several threads of its own keeps them too
+KEEP_ALIVE = 10
 
 
 def pool_manager(url: str, connections: int) -> urllib3.PoolManager:
     """The pool manager for requests to ``url``: through the proxy the environment names
     for its scheme (or ``ALL_PROXY``) unless ``NO_PROXY`` exempts its host; up to
-    ``connections`` connections kept alive."""
+    ``connections`` (at least :data:`KEEP_ALIVE`) connections kept alive."""
     parts = urlsplit(url)
-    kw = {"maxsize": connections, "retries": False, "ssl_context": ssl.create_default_context()}
+    kw = {"maxsize": max(connections, KEEP_ALIVE), "retries": False}
+    if parts.scheme == "https":  # one context for the pool's connections (reading the certificates once)
+        kw["ssl_context"] = ssl.create_default_context()
     proxies = urllib.request.getproxies()
     proxy = proxies.get(parts.scheme) or proxies.get("all")
     if not proxy or urllib.request.proxy_bypass(parts.netloc):
