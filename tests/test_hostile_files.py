@@ -18,7 +18,7 @@ import pytest
 from onnx import TensorProto, helper, numpy_helper
 
 from brdf import tabulate
-from brdf.tabulate import limits
+from brdf.tabulate import checks, limits
 from brdf.tabulate.neural import nbrdf, onnx_export, validate
 from brdf.tabulate.tables import exr, merl
 from brdf.tabulate.tables.table import HalfAngleTable
@@ -375,3 +375,19 @@ def test_tabulate_load_names_the_upload_nowhere_else(tmp_path):
     path.write_bytes(b"nothing")
     with pytest.raises(ValueError, match="junk.exr: not an OpenEXR file"):
         tabulate.load(path)
+
+
+def test_check_material_file_by_format(tmp_path):
+    path, _ = _table_file(tmp_path, channels=5, wavelengths=[400, 450, 500, 550, 600])
+    assert checks.check_material_file(path, "exr", "s.exr") == {"format": "exr", "channels": 5}
+    m = tmp_path / "m.binary"
+    HalfAngleTable(np.random.default_rng(4).random((90, 90, 180, 3))).save(m)
+    assert checks.check_material_file(m, "merl", "m.binary") == {"format": "merl", "channels": 3}
+    bad = tmp_path / "nan.exr"
+    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage, "brdfFormat": exr.FORMAT,
+              "brdfShape": np.array([2, 2, 4], np.int32), "brdfThetaHalf": "sqrt", "brdfChannels": "Y"}
+    OpenEXR.File(header, {"Y": np.full((4, 4), np.nan, np.float32)}).write(str(bad))
+    for fmt, target in (("exr", bad), ("merl", path), ("onnx", bad), ("png", bad)):
+        with pytest.raises(ValueError, match=r"^upload\.bin: ") as e:
+            checks.check_material_file(target, fmt, "upload.bin")
+        assert str(tmp_path) not in str(e.value)
