@@ -12,8 +12,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+import reference_warps as warps  # numpy warps: these synthetic lobes are test code
+import reference_frame as rf
 from brdf import models
-from brdf.models import frame, warps
+from brdf.models import frame
 from brdf.models.base import BRDF
 
 from chi2 import chi2_test, pole_domain, sidak
@@ -47,7 +49,7 @@ class PowerCosineLobe(BRDF):
         self.n, self.n_claimed, self.drop = n, n if n_claimed is None else n_claimed, drop
 
     def _lobe_pdf(self, wi, wo, n):
-        return warps.power_cosine_pdf(frame.dot(wi, frame.reflect(wo)), n)
+        return warps.power_cosine_pdf(rf.dot(wi, rf.reflect(wo)), n)
 
     def _eval(self, wi, wo):
         return (self._lobe_pdf(wi, wo, self.n) / wi[:, 2])[:, None]
@@ -56,7 +58,7 @@ class PowerCosineLobe(BRDF):
         return self._lobe_pdf(wi, wo, self.n_claimed)
 
     def _sample(self, wo, u):
-        wi = warps.to_world(warps.sample_power_cosine(u[:, 1:], self.n), frame.reflect(wo))
+        wi = warps.to_world(warps.sample_power_cosine(u[:, 1:], self.n), rf.reflect(wo))
         pdf = np.where(wi[:, 2] > 0, self._pdf(wi, wo), 0.0)
         pdf = np.where(u[:, 0] < self.drop, 0.0, pdf)
         return wi, pdf, self._weight(wi, wo, pdf)
@@ -78,14 +80,14 @@ class GGXNormalsLobe(BRDF):
 
     @staticmethod
     def _d(h, a):
-        t2 = frame.tan2_theta(h)
+        t2 = rf.tan2_theta(h)
         c4 = h[:, 2] ** 4
         with np.errstate(over="ignore"):
             return np.where(h[:, 2] > 0, 1.0 / (np.pi * a * a * c4 * (1.0 + t2 / (a * a)) ** 2), 0.0)
 
     def _pdf(self, wi, wo):
-        h, ok = frame.half_vector(wi, wo)
-        woh = frame.dot(wo, h)
+        h, ok = rf.half_vector(wi, wo)
+        woh = rf.dot(wo, h)
         ok &= woh > 0
         return np.where(ok, self._d(h, self.alpha_claimed) * h[:, 2] / (4 * np.where(ok, woh, 1.0)), 0.0)
 
@@ -97,7 +99,7 @@ class GGXNormalsLobe(BRDF):
         tan_t = self.alpha * np.sqrt(u1 / (1.0 - u1))
         cos_t = 1.0 / np.sqrt(1.0 + tan_t * tan_t)
         h = frame.spherical_direction(np.arccos(cos_t), 2 * np.pi * u[:, 2])
-        woh = frame.dot(wo, h)
+        woh = rf.dot(wo, h)
         wi = 2 * woh[:, None] * h - wo
         pdf = np.where((woh > 0) & (wi[:, 2] > 0), self._pdf(wi, wo), 0.0)
         return wi, pdf, self._weight(wi, wo, pdf)

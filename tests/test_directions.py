@@ -1,11 +1,13 @@
-"""The compiled input preparation (models.kernels.directions) against the numpy form
-(models.frame.normalize and masks) it replaces: identical bits, adversarial rows included."""
+"""The compiled direction handling (models.kernels.directions: the one normalisation of the
+runtime) against its numpy reference (tests/reference_frame.py): identical bits,
+adversarial rows included."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
+import reference_frame as rf
 from brdf.models import frame
 from brdf.models.kernels import directions
 
@@ -24,10 +26,30 @@ def adversarial(rng, n):
 
 
 def numpy_pair(wi, wo):
-    wi, wo = np.broadcast_arrays(wi, wo)
-    ui, oki = frame.normalize(wi)
-    uo, oko = frame.normalize(wo)
-    return ui, uo, oki & oko & (ui[:, 2] > 0) & (uo[:, 2] > 0)
+    return rf.prepare_pair(wi, wo)
+
+
+@pytest.mark.parametrize("n", [1, 5, directions.PARALLEL_ROWS + 7])
+def test_normalize_is_bitwise_the_numpy_form(n, rng):
+    w = adversarial(rng, n)
+    for got, want in zip(frame.normalize(w), rf.normalize(w)):
+        assert got.shape == want.shape and np.array_equal(got, want)
+    with np.errstate(over="ignore"):
+        w32 = w.astype(np.float32)
+    for got, want in zip(frame.normalize(w32), rf.normalize(w32.astype(np.float64))):
+        assert np.array_equal(got, want)
+
+
+def test_half_vector_is_the_numpy_form(rng):
+    """kernels.directions.half_vector against the reference's (wi + wo) / |wi + wo|, +z
+    where wi = -wo; to rounding (numpy sums h.h in another order)."""
+    wi, _ = rf.normalize(rng.normal(size=(300, 3)))
+    wo, _ = rf.normalize(rng.normal(size=(300, 3)))
+    wo[::10] = -wi[::10]
+    want, _ = rf.half_vector(wi, wo)
+    got = np.array([directions.half_vector(*a, *b) for a, b in zip(wi, wo)])
+    # h.h summed in another order: a few ulp of components <= 1
+    np.testing.assert_allclose(got, want, rtol=0, atol=8 * np.finfo(float).eps)
 
 
 @pytest.mark.parametrize("n", [1, 5, 300, directions.PARALLEL_ROWS + 7])
@@ -67,7 +89,7 @@ def test_prepare_sample_args_matches_the_definition(n, rng):
     u[::5, 1] = np.nan
     u[::9, 0] = np.inf
     got_wo, got_u, ok = directions.prepare_sample_args(wo, u)
-    unit, okw = frame.normalize(wo)
+    unit, okw = rf.normalize(wo)
     finite = np.all(np.isfinite(u), axis=1)
     assert np.array_equal(got_wo, unit)
     assert np.array_equal(ok, okw & finite & (unit[:, 2] > 0))
@@ -78,13 +100,13 @@ def test_prepare_sample_args_matches_the_definition(n, rng):
 
 def test_table_kernels_unit_agrees_with_normalize(rng):
     """The per-query normalisation inside the table's kernels (tabulate.kernels._unit)
-    gives frame.normalize's direction to rounding and the same validity, on the same
+    gives the reference normalisation's direction to rounding and the same validity, on the same
     adversarial rows (subnormal components once came back NaN and counted as valid)."""
     from brdf.tabulate.tables.lookup import _unit
 
     w = np.concatenate([adversarial(rng, 400), [[5e-324, 5e-324, 5e-324], [0.0, 1.0, 5e-324],
                                                 [1e-300, 0.0, 1e-300], [1e300, 1e300, 1e300]]])
-    unit, ok = frame.normalize(w)
+    unit, ok = rf.normalize(w)
     up = ok & (unit[:, 2] > 0)
     for row, want, valid in zip(w, unit, up):
         x, y, z, good = _unit(*row)

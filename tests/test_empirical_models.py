@@ -11,8 +11,8 @@ import pytest
 from numpy.polynomial.legendre import leggauss
 from scipy import integrate
 
+import kernel_warps as warps  # the runtime's compiled warps, row by row
 from brdf import models
-from brdf.models import warps
 
 # ---------------------------------------------------------------------------------------
 # slow scalar references, plain Python math, one (wi, wo) pair at a time

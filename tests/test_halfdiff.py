@@ -1,4 +1,5 @@
-"""Rusinkiewicz half/difference coordinates: against direct geometric definitions, round
+"""Rusinkiewicz half/difference coordinates (compiled: models.kernels.halfdiff): against
+direct geometric definitions, the numpy reference (tests/reference_halfdiff.py), round
 trips, reciprocity, and the ill-conditioned cases (theta_h ~ 0, theta_d = 0, wi = -wo)."""
 
 from __future__ import annotations
@@ -6,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+import reference_halfdiff as ref
 from brdf.models.halfdiff import fold_phi_d, from_halfdiff, half_diff_vectors, to_halfdiff
 
 
@@ -31,6 +33,30 @@ def test_against_geometric_definition():
     t /= np.linalg.norm(t, axis=1)[:, None]
     s = np.cross(t, h)  # R_z(phi_h) R_y(theta_h) x
     assert np.allclose(np.arctan2(np.sum(wi * t, 1), np.sum(wi * s, 1)), pd, atol=1e-9)
+
+
+def test_against_the_numpy_reference():
+    """Both compute the same construction with different operation orders (reciprocals
+    against divisions, hypot against sqrt of the sum): the angles agree to a few ulp of
+    pi, on random pairs, broadcast shapes and wi = -wo."""
+    rng = np.random.default_rng(3)
+    wi, wo = _hemi(rng, 3000), _hemi(rng, 3000)
+    wo[::50] = -wi[::50]
+    tol = 16 * np.finfo(float).eps * np.pi
+    for a, b in ((wi, wo), (wi[:1], wo), (wi.reshape(30, 100, 3), wo.reshape(30, 100, 3)), (wi[0], wo[0])):
+        for got, want in zip(to_halfdiff(a, b), ref.to_halfdiff(a, b)):
+            assert got.shape == want.shape
+            np.testing.assert_allclose(got, want, rtol=0, atol=tol)
+    angles = (rng.random((20, 50)) * np.pi / 2, rng.uniform(-np.pi, np.pi, (20, 50)),
+              rng.random((20, 50)) * np.pi / 2, rng.uniform(-np.pi, np.pi, 1))
+    for got, want in zip(from_halfdiff(*angles), ref.from_halfdiff(*angles)):
+        assert got.shape == want.shape == (20, 50, 3)
+        np.testing.assert_allclose(got, want, rtol=0, atol=8 * np.finfo(float).eps)
+    phi = rng.uniform(-np.pi, np.pi, (7, 11))
+    assert np.array_equal(fold_phi_d(phi), ref.fold_phi_d(phi))
+    for got, want in zip(half_diff_vectors(angles[0], angles[2], angles[3]),
+                         ref.half_diff_vectors(angles[0], angles[2], angles[3])):
+        np.testing.assert_allclose(got, want, rtol=0, atol=2 * np.finfo(float).eps)
 
 
 def test_round_trip_both_ways():
@@ -90,7 +116,7 @@ def test_no_warnings_and_shapes():
 
 def test_table_kernel_angles_agree_with_to_halfdiff():
     """Both forms of the table kernels' conversion (tabulate.kernels._halfdiff: MERL's
-    exact one, and the shorter one of the linear lookup) against to_halfdiff, on random
+    exact one, and the shorter one of the linear lookup) against the numpy reference, on random
     pairs and on the special ones: h along the normal (phi_h undefined), wi = wo
     (theta_d = 0), grazing, and nearly opposite azimuths."""
     from brdf.tabulate.tables.lookup import _halfdiff
@@ -111,7 +137,7 @@ def test_table_kernel_angles_agree_with_to_halfdiff():
     wo = np.concatenate([wo, [b for _, b in special]])
     wi /= np.linalg.norm(wi, axis=1, keepdims=True)
     wo /= np.linalg.norm(wo, axis=1, keepdims=True)
-    th, _, td, pd = to_halfdiff(wi, wo)
+    th, _, td, pd = ref.to_halfdiff(wi, wo)
     for exact, tol in ((True, 1e-12), (False, 1e-10)):
         got = np.array([_halfdiff(*a, *b, exact) for a, b in zip(wi, wo)])
         np.testing.assert_allclose(got[:, 0], th, rtol=0, atol=tol)

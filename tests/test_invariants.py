@@ -25,6 +25,7 @@ import functools
 import numpy as np
 import pytest
 
+import reference_frame as rf
 from brdf import models
 from brdf.models import frame
 
@@ -104,7 +105,7 @@ def _random_pairs(rng, n):
 
     wo = uniform(2 * n)
     wi = uniform(2 * n)
-    near = frame.reflect(wo[n:]) + 0.05 * rng.standard_normal((n, 3))
+    near = rf.reflect(wo[n:]) + 0.05 * rng.standard_normal((n, 3))
     near[:, 2] = np.abs(near[:, 2]) + 1e-3
     wi[n:] = near / np.linalg.norm(near, axis=1, keepdims=True)
     return wi, wo
@@ -253,33 +254,6 @@ def test_float32_rows_give_what_their_float64_copy_gives(case):
     for x, y, x64, y64 in ((a, b, a64, b64), (a[:1], b, a64[:1], b64), (a, b[:1], a64, b64[:1])):
         np.testing.assert_array_equal(brdf.eval(x, y), brdf.eval(x64, y64))
         np.testing.assert_array_equal(brdf.pdf(x, y), brdf.pdf(x64, y64))
-
-
-F32_MAX = float(np.finfo(np.float32).max)
-
-
-@pytest.mark.parametrize("case", CASE_PARAMS)
-def test_eval_float32_is_the_clipped_cast_of_eval(case):
-    """eval_float32 (the service's binary eval answer) is, bit for bit, numpy's float32
-    cast of eval -- times cos theta_i of the normalised wi (0 for invalid rows) with
-    ``cosine`` -- clipped to the float32 range: float32 views and float64, one-row
-    broadcasts, invalid and below-horizon rows included, and zero rows."""
-    brdf = build(case)
-    rng = np.random.default_rng(9)
-    wi, wo = _random_pairs(rng, 1500)
-    rows = np.concatenate([wi * rng.uniform(0.5, 2.0, (len(wi), 1)), wo], axis=1).astype("<f4")
-    rows[::17, 2] *= -1.0  # below the horizon
-    rows[::23, 4] = np.nan
-    rows[::29, :3] = 0.0
-    a, b = rows[:, :3], rows[:, 3:]  # strided float32 views
-    for x, y in ((a, b), (a[:1], b), (a, b[:1]), (a.astype(np.float64), b.astype(np.float64)), (a[:0], b[:0])):
-        f = brdf.eval(x, y)
-        unit, ok = frame.normalize(np.broadcast_to(x.astype(np.float64), (len(f), 3)))
-        cos = np.where(ok, np.maximum(unit[:, 2], 0.0), 0.0)
-        for cosine, want in ((False, f), (True, f * cos[:, None])):
-            got = brdf.eval_float32(x, y, cosine)
-            assert got.dtype == np.float32 and got.shape == f.shape
-            assert got.tobytes() == np.clip(want, -F32_MAX, F32_MAX).astype(np.float32).tobytes()
 
 
 @pytest.mark.parametrize("case", CASE_PARAMS)

@@ -56,38 +56,19 @@ class BRDF:
     # -- public interface -------------------------------------------------------------
     def eval(self, wi, wo) -> np.ndarray:
         """f_r(wi, wo) in 1/sr, shape (N, C); 0 below the horizon."""
-        return self._eval_into(wi, wo, np.float64, False)
+        return self._eval_into(wi, wo)
 
-    def eval_float32(self, wi, wo, cosine: bool = False) -> np.ndarray:
-        """f_r(wi, wo) -- times cos theta_i when ``cosine`` -- as float32 (N, C), a value
-        beyond the float32 range becoming its largest: what a float32 consumer (the
-        service's binary answer) takes, bit for bit
-        ``np.clip(eval(wi, wo) * cos, -max, max).astype(np.float32)``.
-
-        A model on this class's ``eval`` writes the rows from its ``_eval`` result in one
-        compiled pass (no float64 (N, C) array); a representation with an ``eval`` of its
-        own is evaluated, then cast in the same kind of pass.
-        """
-        if type(self).eval is BRDF.eval:
-            return self._eval_into(wi, wo, np.float32, cosine)
-        f = self.eval(wi, wo)
-        cos_z = None
-        if cosine:  # a one-row wi against N wo: its cosine broadcasts
-            cos_z = np.broadcast_to(frame.cos_theta_clamped(wi), (len(f),))
-        return results.write_rows(f, np.empty(f.shape, dtype=np.float32), cos_z=cos_z)
-
-    def _eval_into(self, wi, wo, dtype, cosine: bool) -> np.ndarray:
-        """``_eval`` on the valid pairs, written into a fresh (N, C) ``dtype`` answer (0 on
-        invalid and below-horizon pairs) by :func:`brdf.models.kernels.results.write_rows`."""
+    def _eval_into(self, wi, wo) -> np.ndarray:
+        """``_eval`` on the valid pairs, written into a fresh (N, C) answer (0 on invalid and
+        below-horizon pairs) by :func:`brdf.models.kernels.results.write_rows`."""
         wi, wo, ok = frame.prepare_pair(wi, wo)
         shape = (wi.shape[0], self.channels)
-        cos_z = wi[:, 2] if cosine else None  # of the unit wi: > 0 on every valid pair
         if ok.all():  # the common case: no gather and scatter of the valid rows
-            return results.write_rows(self._eval(wi, wo), np.empty(shape, dtype=dtype), cos_z=cos_z)
-        out = np.zeros(shape, dtype=dtype)
+            return results.write_rows(self._eval(wi, wo), np.empty(shape))
+        out = np.zeros(shape)
         rows = np.flatnonzero(ok)
         if len(rows):
-            results.write_rows(self._eval(wi[rows], wo[rows]), out, rows, cos_z)
+            results.write_rows(self._eval(wi[rows], wo[rows]), out, rows)
         return out
 
     def pdf(self, wi, wo) -> np.ndarray:

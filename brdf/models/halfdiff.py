@@ -7,29 +7,20 @@ d = R_y(-theta_h) R_z(-phi_h) wi, with polar angles (theta_d, phi_d). ``wo`` is 
 mirror of ``wi`` about h, i.e. d rotated by pi about h: swapping wi and wo maps
 phi_d -> phi_d + pi, which is why reciprocal (isotropic) tables fold phi_d into [0, pi).
 
-Robustness
-----------
-Every angle is computed with ``atan2(sin, cos)`` of unnormalised components, never
-``acos``: near theta_h = 0 (the first MERL bin spans 0.011 degrees) ``acos`` of a
-rounded cosine loses all resolution. The rotations use cos/sin of theta_h and phi_h
-taken directly from the components of h (no trig round trip). Where h is undefined
-(``wi = -wo``) h is taken as the normal +z, so theta_h = 0 and d = wi. At theta_h = 0
-phi_h is 0, at theta_d = 0 phi_d is 0 (``atan2(0, 0) = 0``).
+The transform is computed by the compiled kernels of :mod:`brdf.models.kernels.halfdiff`
+(the one source: the table lookups inline the same scalar functions); these are their
+array forms, over any leading shape (..., 3).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from .kernels import halfdiff as _kernels
 
-def _unit_sum(wi, wo):
-    """h = wi + wo (unnormalised) with +z substituted where it vanishes."""
-    h = np.asarray(wi, dtype=np.float64) + np.asarray(wo, dtype=np.float64)
-    n2 = np.einsum("...i,...i->...", h, h)
-    bad = ~(n2 > 1e-300)
-    if np.any(bad):
-        h = np.where(bad[..., None], np.array([0.0, 0.0, 1.0]), h)
-    return h
+
+def _rows3(w, shape):
+    return np.ascontiguousarray(np.broadcast_to(np.asarray(w, dtype=np.float64), shape)).reshape(-1, 3)
 
 
 def to_halfdiff(wi, wo):
@@ -39,49 +30,35 @@ def to_halfdiff(wi, wo):
     theta_d in [0, pi], phi_d in (-pi, pi] (not folded; see :func:`fold_phi_d`).
     """
     wi = np.asarray(wi, dtype=np.float64)
-    h = _unit_sum(wi, wo)
-    rho = np.hypot(h[..., 0], h[..., 1])
-    length = np.sqrt(rho * rho + h[..., 2] ** 2)
-    theta_h = np.arctan2(rho, h[..., 2])
-    phi_h = np.arctan2(h[..., 1], h[..., 0])
-    # cos/sin of phi_h and theta_h straight from the components of h
-    pole = rho == 0.0
-    safe_rho = np.where(pole, 1.0, rho)
-    cp = np.where(pole, 1.0, h[..., 0] / safe_rho)
-    sp = np.where(pole, 0.0, h[..., 1] / safe_rho)
-    ct = h[..., 2] / length
-    st = rho / length
-    d = _rotate_to_half_frame(wi, cp, sp, ct, st)
-    theta_d = np.arctan2(np.hypot(d[..., 0], d[..., 1]), d[..., 2])
-    phi_d = np.arctan2(d[..., 1], d[..., 0])
-    return theta_h, phi_h, theta_d, phi_d
-
-
-def _rotate_to_half_frame(w, cp, sp, ct, st):
-    """R_y(-theta_h) R_z(-phi_h) w, given cos/sin of phi_h (cp, sp) and theta_h (ct, st)."""
-    x = cp * w[..., 0] + sp * w[..., 1]
-    y = -sp * w[..., 0] + cp * w[..., 1]
-    z = w[..., 2]
-    return np.stack([ct * x - st * z, y, st * x + ct * z], axis=-1)
+    wo = np.asarray(wo, dtype=np.float64)
+    shape = np.broadcast_shapes(wi.shape, wo.shape)
+    if shape[-1:] != (3,):
+        raise ValueError(f"directions must have shape (..., 3), got {wi.shape} and {wo.shape}")
+    out = np.empty((_kernels.rows(shape[:-1]), 4))
+    _kernels.to_halfdiff_rows(_rows3(wi, shape), _rows3(wo, shape), out)
+    return tuple(out[:, k].reshape(shape[:-1]) for k in range(4))
 
 
 def fold_phi_d(phi_d):
     """phi_d folded into [0, pi) by reciprocity (phi_d -> phi_d + pi), as MERL does."""
     phi_d = np.asarray(phi_d, dtype=np.float64)
-    p = np.where(phi_d < 0.0, phi_d + np.pi, phi_d)
-    return np.where(p >= np.pi, p - np.pi, p)
+    out = np.empty(phi_d.size)
+    _kernels.fold_phi_d_rows(np.ascontiguousarray(phi_d).reshape(-1), out)
+    return out.reshape(phi_d.shape)
+
+
+def _angle_rows(*angles):
+    arrays = np.broadcast_arrays(*(np.asarray(a, dtype=np.float64) for a in angles))
+    return np.ascontiguousarray(np.stack([a.reshape(-1) for a in arrays], axis=1)), arrays[0].shape
 
 
 def half_diff_vectors(theta_h, theta_d, phi_d):
     """Cartesian h (phi_h = 0) and d of given angles, each (..., 3)."""
-    theta_h = np.asarray(theta_h, dtype=np.float64)
-    theta_d = np.asarray(theta_d, dtype=np.float64)
-    phi_d = np.asarray(phi_d, dtype=np.float64)
-    zero = np.zeros(np.broadcast(theta_h, theta_d, phi_d).shape)
-    h = np.stack([np.sin(theta_h) + zero, zero, np.cos(theta_h) + zero], axis=-1)
-    sd = np.sin(theta_d)
-    d = np.stack([sd * np.cos(phi_d) + zero, sd * np.sin(phi_d) + zero, np.cos(theta_d) + zero], axis=-1)
-    return h, d
+    rows, shape = _angle_rows(theta_h, theta_d, phi_d)
+    h = np.empty((rows.shape[0], 3))
+    d = np.empty((rows.shape[0], 3))
+    _kernels.half_diff_vectors_rows(rows, h, d)
+    return h.reshape(shape + (3,)), d.reshape(shape + (3,))
 
 
 def from_halfdiff(theta_h, phi_h, theta_d, phi_d):
@@ -89,18 +66,8 @@ def from_halfdiff(theta_h, phi_h, theta_d, phi_d):
 
     wi = R_z(phi_h) R_y(theta_h) d and wo = 2 (wi . h) h - wi (the mirror of wi about h).
     """
-    theta_h, phi_h, theta_d, phi_d = np.broadcast_arrays(
-        *(np.asarray(a, dtype=np.float64) for a in (theta_h, phi_h, theta_d, phi_d)))
-    sd = np.sin(theta_d)
-    d = np.stack([sd * np.cos(phi_d), sd * np.sin(phi_d), np.cos(theta_d)], axis=-1)
-    ct, st = np.cos(theta_h), np.sin(theta_h)
-    cp, sp = np.cos(phi_h), np.sin(phi_h)
-    # R_y(theta_h)
-    x = ct * d[..., 0] + st * d[..., 2]
-    y = d[..., 1]
-    z = -st * d[..., 0] + ct * d[..., 2]
-    # R_z(phi_h)
-    wi = np.stack([cp * x - sp * y, sp * x + cp * y, z], axis=-1)
-    h = np.stack([st * cp, st * sp, ct], axis=-1)
-    wo = 2.0 * np.einsum("...i,...i->...", wi, h)[..., None] * h - wi
-    return wi, wo
+    rows, shape = _angle_rows(theta_h, phi_h, theta_d, phi_d)
+    wi = np.empty((rows.shape[0], 3))
+    wo = np.empty((rows.shape[0], 3))
+    _kernels.from_halfdiff_rows(rows, wi, wo)
+    return wi.reshape(shape + (3,)), wo.reshape(shape + (3,))

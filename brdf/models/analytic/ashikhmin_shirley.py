@@ -32,22 +32,22 @@ wi = mirror of wo about h, p(wi) = p(h)/(4 wo.h). The pdf is the mixture of both
 
 Known limits: exponents near 0 give a lobe that does not vanish at grazing half vectors;
 the 1/max(cos) factor makes f large for grazing opposite directions (floored
-denominators keep it finite).
+denominators keep it finite). Evaluation, pdf and sampling run in
+:mod:`brdf.models.kernels.empirical`.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from .. import fresnel, frame, warps
-from ..base import BRDF
+from ..kernels import empirical
 from ..params import Param
 from ..registry import register
-from .lobes import sample_diffuse_or_specular
+from .empirical import EmpiricalModel
 
 
 @register
-class AshikhminShirley(BRDF):
+class AshikhminShirley(EmpiricalModel):
     """Anisotropic Phong BRDF of Ashikhmin & Shirley (2000) with coupled diffuse term."""
 
     name = "ashikhmin-shirley"
@@ -64,41 +64,11 @@ class AshikhminShirley(BRDF):
         self.rs = np.asarray(rs, dtype=np.float64)
         self.nu = float(nu)
         self.nv = float(nv)
-        self._norm_s = np.sqrt((self.nu + 1.0) * (self.nv + 1.0)) / (8 * np.pi)
-        self._w_d = float(np.mean(self.rd * (1.0 - self.rs)))
-        self._rs_mean = float(np.mean(self.rs))
-
-    def _fresnel(self, c):
-        # Schlick with rs as F0; the cosine is clamped to [0, 1] (rounding can put wi.h
-        # a few ulp above 1, and (1 - c)^5 must not turn negative)
-        return fresnel.schlick(c, self.rs)
-
-    def _eval(self, wi, wo):
-        h, _ = frame.half_vector(wi, wo)
-        kh = frame.dot(wi, h)
-        e = warps.anisotropic_power_exponent(h, self.nu, self.nv)
-        den = np.maximum(kh * np.maximum(wi[:, 2], wo[:, 2]), 1e-290)
-        spec = self._norm_s * np.power(h[:, 2], e) / den
-        f_s = spec[:, None] * self._fresnel(kh)
-        g = (1.0 - (1.0 - 0.5 * wi[:, 2]) ** 5) * (1.0 - (1.0 - 0.5 * wo[:, 2]) ** 5)
-        f_d = (28.0 / (23.0 * np.pi)) * self.rd * (1.0 - self.rs) * g[:, None]
-        return f_s + f_d
-
-    def _p_spec(self, wo):
-        w_s = self._rs_mean + (1.0 - self._rs_mean) * np.clip(1.0 - wo[:, 2], 0.0, 1.0) ** 5
-        tot = self._w_d + w_s
-        return np.where(tot > 0, w_s / np.where(tot > 0, tot, 1.0), 0.5)
-
-    def _pdf(self, wi, wo):
-        p = self._p_spec(wo)
-        h, _ = frame.half_vector(wi, wo)
-        p_h = warps.anisotropic_power_cosine_pdf(h, self.nu, self.nv)
-        p_s = warps.half_to_incident_pdf(p_h, frame.dot(wo, h))
-        return (1.0 - p) * warps.cosine_hemisphere_pdf(wi) + p * p_s
-
-    def _spec_sample(self, wo, u2):
-        """Half vector from the specular lobe's own distribution, reflected: wi."""
-        return warps.reflect_about(wo, warps.sample_anisotropic_power_cosine(u2, self.nu, self.nv))
-
-    def _sample(self, wo, u):
-        return sample_diffuse_or_specular(self, wo, u, self._p_spec(wo), self._spec_sample)
+        norm_h = np.sqrt((self.nu + 1.0) * (self.nv + 1.0)) / (2 * np.pi)  # of p(h)
+        norm_s = np.sqrt((self.nu + 1.0) * (self.nv + 1.0)) / (8 * np.pi)  # of f_s
+        # lobe weights: the diffuse w_d = mean(rd (1 - rs)); the specular one, Schlick's
+        # F(cos theta_o) of mean(rs), is computed per row in the kernel
+        w_d = float(np.mean(self.rd * (1.0 - self.rs)))
+        self.kernel = empirical.model(
+            empirical.ASHIKHMIN_SHIRLEY, (self.nu, self.nv, norm_s, w_d, float(np.mean(self.rs)), norm_h),
+            [self.rs, 1.0 - self.rs, (28.0 / (23.0 * np.pi)) * self.rd * (1.0 - self.rs)])

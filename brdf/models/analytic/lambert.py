@@ -1,31 +1,34 @@
-"""Lambertian diffuse reflection: f = albedo / pi.
+"""Lambertian diffuse reflection: f = albedo / pi (Lambert 1760, "Photometria").
 
 Parameters
 ----------
-albedo : color, [0, 1], default 0.8 -- hemispherical reflectance (scalar or per channel).
+======  ==========================  ======  ======  ===========
+name    meaning                     unit    range   default
+======  ==========================  ======  ======  ===========
+albedo  hemispherical reflectance   --      [0, 1]  0.8 (color)
+======  ==========================  ======  ======  ===========
 
-Sampled by cosine-weighted hemisphere sampling (exact: weight = albedo).
+Sampled by cosine-weighted hemisphere sampling (exact: weight = albedo). Evaluation,
+pdf and sampling run in :mod:`brdf.models.kernels.empirical`.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from ..base import BRDF
+from ..kernels import empirical
 from ..params import Param
 from ..registry import register
+from .empirical import EmpiricalModel
 
 
 @register
-class Lambert(BRDF):
+class Lambert(EmpiricalModel):
     """Lambertian diffuse reflector, f = albedo / pi."""
 
     name = "lambert"
     params = (Param("albedo", "color", "hemispherical reflectance", "", 0.0, 1.0, 0.8),)
 
     def __init__(self, albedo, wavelengths=None):
-        self.albedo_ = albedo
-
-    def _eval(self, wi, wo):
-        # one row, broadcast: BRDF.eval fills its result with it, eval_float32 reads it as is
-        return np.broadcast_to(self.albedo_ / np.pi, (wi.shape[0], self.albedo_.size))
+        self.albedo_ = np.asarray(albedo, dtype=np.float64)
+        self.kernel = empirical.model(empirical.LAMBERT, (), [self.albedo_ / np.pi])

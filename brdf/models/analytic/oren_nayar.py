@@ -30,7 +30,8 @@ rho near 1: with rho = 1 it peaks at 1.050 (sigma ~ 0.3, theta_o -> 90 deg; 1.02
 85 deg). It stays <= 1 for rho <= 0.95 over the whole sigma range (quadrature), so an
 instance's ``energy_conserving`` is True only when albedo <= 0.95 in every channel.
 
-Sampling: cosine-weighted hemisphere (its only lobe is diffuse; inherited default).
+Sampling: cosine-weighted hemisphere (its only lobe is diffuse). Evaluation, pdf and
+sampling run in :mod:`brdf.models.kernels.empirical`.
 
 Known limits: the fit is for a Gaussian slope distribution and isotropic roughness; the
 polar dependence diverges like tan(beta) at grazing retro-reflection (f cos theta stays
@@ -41,16 +42,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..base import BRDF
+from ..kernels import empirical
 from ..params import Param
 from ..registry import register
+from .empirical import EmpiricalModel
 
 #: albedo below which the model's white-furnace albedo stays <= 1 for every sigma
 ENERGY_SAFE_ALBEDO = 0.95
 
 
 @register
-class OrenNayar(BRDF):
+class OrenNayar(EmpiricalModel):
     """Oren-Nayar rough diffuse BRDF (full 1994 model with interreflections)."""
 
     name = "oren-nayar"
@@ -65,32 +67,10 @@ class OrenNayar(BRDF):
         self.rho = np.asarray(albedo, dtype=np.float64)
         self.sigma = float(sigma)
         s = self.sigma**2
-        self._c1 = 1.0 - 0.5 * s / (s + 0.33)
-        self._b = 0.45 * s / (s + 0.09)
-        self._c3 = 0.125 * s / (s + 0.09)
-        self._k2 = 0.17 * s / (s + 0.13)
+        c1 = 1.0 - 0.5 * s / (s + 0.33)
+        b = 0.45 * s / (s + 0.09)
+        c3 = 0.125 * s / (s + 0.09)
+        k2 = 0.17 * s / (s + 0.13)
         self.energy_conserving = bool(np.all(self.rho <= ENERGY_SAFE_ALBEDO))
-
-    def _eval(self, wi, wo):
-        si = np.hypot(wi[:, 0], wi[:, 1])
-        so = np.hypot(wo[:, 0], wo[:, 1])
-        th_i = np.arctan2(si, wi[:, 2])
-        th_o = np.arctan2(so, wo[:, 2])
-        alpha = np.maximum(th_i, th_o)
-        beta = np.minimum(th_i, th_o)
-        ss = si * so
-        pos = ss > 1e-300
-        cphi = np.where(pos, (wi[:, 0] * wo[:, 0] + wi[:, 1] * wo[:, 1]) / np.where(pos, ss, 1.0), 0.0)
-        cphi = np.clip(cphi, -1.0, 1.0)
-        # tan(beta) from the direction nearer the normal, cos floored so it stays finite
-        near_i = th_i <= th_o
-        sb = np.where(near_i, si, so)
-        cb = np.maximum(np.where(near_i, wi[:, 2], wo[:, 2]), 1e-150)
-        tan_b = sb / cb
-        b2 = 2.0 * beta / np.pi
-        c2 = self._b * np.where(cphi >= 0, np.sin(alpha), np.sin(alpha) - b2**3)
-        c3 = self._c3 * (4.0 * alpha * beta / np.pi**2) ** 2
-        direct = self._c1 + cphi * c2 * tan_b + (1.0 - np.abs(cphi)) * c3 * np.tan(0.5 * (alpha + beta))
-        inter = self._k2 * (1.0 - cphi * b2**2)
-        f = (self.rho / np.pi) * direct[:, None] + (self.rho**2 / np.pi) * inter[:, None]
-        return np.maximum(f, 0.0)
+        self.kernel = empirical.model(empirical.OREN_NAYAR, (c1, b, c3, k2),
+                                      [self.rho / np.pi, self.rho**2 / np.pi])

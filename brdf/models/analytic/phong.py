@@ -1,14 +1,24 @@
 """Phong-family models: empirical Phong, normalised Phong, normalised Blinn-Phong.
 
-Parameters (all three models)
------------------------------
-======  ====================================  ======  =========  ==========================
+Parameters of ``phong`` and ``phong-normalized``
+-----------------------------------------------
+======  ====================================  ======  =========  ===========
 name    meaning                               unit    range      default
-======  ====================================  ======  =========  ==========================
-kd      diffuse reflectance                   --      [0, 1]     0.5 (color; 0.4 Blinn-Phong)
+======  ====================================  ======  =========  ===========
+kd      diffuse reflectance                   --      [0, 1]     0.5 (color)
 ks      specular coefficient                  --      [0, 1]     0.5 (color)
-n       specular exponent                     --      [0, 1e6]   20 (Phong), 80 (Blinn-Phong)
-======  ====================================  ======  =========  ==========================
+n       specular exponent                     --      [0, 1e6]   20
+======  ====================================  ======  =========  ===========
+
+Parameters of ``blinn-phong``
+-----------------------------
+======  ====================================  ======  =========  ===========
+name    meaning                               unit    range      default
+======  ====================================  ======  =========  ===========
+kd      diffuse reflectance                   --      [0, 1]     0.4 (color)
+ks      specular coefficient                  --      [0, 1]     0.5 (color)
+n       specular exponent                     --      [0, 1e6]   80
+======  ====================================  ======  =========  ===========
 
 Models (r = mirror of wi about the normal, h = (wi + wo)/|wi + wo|)
 ---------------------------------------------------------------
@@ -41,7 +51,8 @@ unit ks at normal incidence (2 pi/(n+2) for ``phong``, 1 for the normalised mode
 * Blinn-Phong: h from (n+1)/(2 pi) cos^n theta_h about the normal, wi = mirror of wo
   about h, pdf(wi) = pdf(h) / (4 wo.h).
 
-Samples that land below the surface fail (pdf 0, weight 0).
+Samples that land below the surface fail (pdf 0, weight 0). Evaluation, pdf and
+sampling run in :mod:`brdf.models.kernels.empirical`.
 
 Known limits: none of these models has a Fresnel term or shadowing; for large n and
 grazing wo most specular samples fall below the horizon (they are lost, not biased).
@@ -51,11 +62,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import frame, warps
-from ..base import BRDF
+from ..kernels import empirical
 from ..params import Param
 from ..registry import register
-from .lobes import sample_diffuse_or_specular
+from .empirical import EmpiricalModel
 
 
 def _params(n_default, kd_default=0.5):
@@ -75,11 +85,19 @@ def blinn_phong_normal_albedo(n):
     return (n + 8.0) * (2.0 / (n + 4.0) - 1.0 / (n + 2.0) + 2.0 ** (-n / 2) / ((n + 2.0) * (n + 4.0)))
 
 
-class _PhongFamily(BRDF):
-    """Shared mixture sampling of a Lambertian lobe and one specular lobe."""
+class _PhongFamily(EmpiricalModel):
+    """f = kd/pi + ks * scale * lobe^n, sampled as the mixture of a cosine-weighted lobe
+    and the specular lobe's own sampler."""
 
-    #: specular albedo per unit ks at normal incidence (sets the lobe weight)
+    #: kernel kind of the specular lobe
+    _kind = empirical.PHONG
+
+    def _scale(self) -> float:
+        """Normalisation of the lobe (1 for empirical Phong)."""
+        return 1.0
+
     def _spec_albedo_normal(self) -> float:
+        """Specular albedo per unit ks at normal incidence (sets the lobe weight)."""
         return 1.0
 
     def __init__(self, kd, ks, n, wavelengths=None):
@@ -89,52 +107,14 @@ class _PhongFamily(BRDF):
         w_d = float(np.mean(self.kd))
         w_s = float(np.mean(self.ks)) * self._spec_albedo_normal()
         self._p_spec = w_s / (w_d + w_s) if w_d + w_s > 0 else 0.5
-
-    # specular lobe shape (per unit ks) and its sampler/pdf ------------------------------
-    def _lobe(self, wi, wo):  # pragma: no cover - abstract
-        raise NotImplementedError
-
-    def _spec_sample(self, wo, u2):  # pragma: no cover - abstract
-        raise NotImplementedError
-
-    def _spec_pdf(self, wi, wo):  # pragma: no cover - abstract
-        raise NotImplementedError
-
-    # BRDF interface ---------------------------------------------------------------------
-    def _eval(self, wi, wo):
-        return self.kd / np.pi + self._lobe(wi, wo)[:, None] * self.ks
-
-    def _pdf(self, wi, wo):
-        p = self._p_spec
-        out = (1.0 - p) * warps.cosine_hemisphere_pdf(wi)
-        if p > 0:
-            out = out + p * self._spec_pdf(wi, wo)
-        return out
-
-    def _sample(self, wo, u):
-        return sample_diffuse_or_specular(self, wo, u, self._p_spec, self._spec_sample)
-
-
-class _MirrorLobe(_PhongFamily):
-    """max(0, r.wo)^n lobe about the mirror direction, sampled about the mirror of wo."""
-
-    def _cos_mirror(self, wi, wo):
-        return frame.dot(frame.reflect(wi), wo)
-
-    def _power(self, wi, wo):
-        c = self._cos_mirror(wi, wo)
-        pos = c > 0
-        return np.where(pos, np.power(np.where(pos, c, 1.0), self.n), 0.0)
-
-    def _spec_sample(self, wo, u2):
-        return warps.sample_power_cosine_about(u2, self.n, frame.reflect(wo))
-
-    def _spec_pdf(self, wi, wo):
-        return warps.power_cosine_about_pdf(wi, frame.reflect(wo), self.n)
+        # the lobe's sampler has density (n+1)/(2 pi) cos^n about its axis
+        self.kernel = empirical.model(self._kind, (self._scale(), self.n, self._p_spec,
+                                                   (self.n + 1.0) / (2 * np.pi)),
+                                      [self.kd / np.pi, self.ks])
 
 
 @register
-class Phong(_MirrorLobe):
+class Phong(_PhongFamily):
     """Empirical Phong (1975): f = kd/pi + ks max(0, r.wo)^n; not normalised, not energy conserving."""
 
     name = "phong"
@@ -144,25 +124,22 @@ class Phong(_MirrorLobe):
     def _spec_albedo_normal(self):
         return 2 * np.pi / (self.n + 2.0)
 
-    def _lobe(self, wi, wo):
-        return self._power(wi, wo)
-
 
 @register
-class PhongNormalized(_MirrorLobe):
+class PhongNormalized(_PhongFamily):
     """Normalised Phong (Lewis 1994): f = kd/pi + ks (n+2)/(2 pi) max(0, r.wo)^n."""
 
     name = "phong-normalized"
     params = _params(20.0)
     energy_conserving = True
 
+    def _scale(self):
+        return (self.n + 2.0) / (2 * np.pi)
+
     def __init__(self, kd, ks, n, wavelengths=None):
         super().__init__(kd, ks, n, wavelengths)
         #: albedo <= kd + ks, so these parameters conserve energy iff kd + ks <= 1
         self.energy_conserving = bool(np.all(self.kd + self.ks <= 1.0))
-
-    def _lobe(self, wi, wo):
-        return (self.n + 2.0) / (2 * np.pi) * self._power(wi, wo)
 
 
 @register
@@ -172,19 +149,11 @@ class BlinnPhong(_PhongFamily):
     name = "blinn-phong"
     params = _params(80.0, kd_default=0.4)
     energy_conserving = False
+    _kind = empirical.BLINN_PHONG
+
+    def _scale(self):
+        return (self.n + 8.0) / (8 * np.pi)
 
     def __init__(self, kd, ks, n, wavelengths=None):
         super().__init__(kd, ks, n, wavelengths)
         self.energy_conserving = bool(np.all(self.kd + blinn_phong_normal_albedo(self.n) * self.ks <= 1.0))
-
-    def _lobe(self, wi, wo):
-        h, _ = frame.half_vector(wi, wo)
-        return (self.n + 8.0) / (8 * np.pi) * np.power(h[:, 2], self.n)
-
-    def _spec_sample(self, wo, u2):
-        h = warps.sample_power_cosine(u2, self.n)
-        return warps.reflect_about(wo, h)
-
-    def _spec_pdf(self, wi, wo):
-        h, _ = frame.half_vector(wi, wo)
-        return warps.half_to_incident_pdf(warps.power_cosine_pdf(h[:, 2], self.n), frame.dot(wo, h))

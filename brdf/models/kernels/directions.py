@@ -1,13 +1,16 @@
-"""Compiled input preparation of :class:`brdf.models.base.BRDF`: one pass over the rows.
+"""Compiled direction handling of :class:`brdf.models.base.BRDF`: the one normalisation.
 
-Behind :func:`brdf.models.frame.prepare_pair` and :func:`brdf.models.frame.prepare_sample_args`.
-In numpy (:func:`brdf.models.frame.normalize` and masks) this takes about fifteen array
-passes; these kernels do the same per row -- broadcast a one-row
-side, reject non-finite and zero-length directions, normalise (scaling by the largest
-component first, so that huge or tiny finite components neither overflow nor underflow),
-keep vectors that are unit to rounding bit for bit -- with the same arithmetic as
-:func:`brdf.models.frame.normalize`, so both give identical results. Small batches run
-serially (starting the thread pool costs more than the work).
+:func:`_normalize` (scalar, inlined into every model kernel) is the project's
+normalisation of a direction: reject non-finite and zero-length vectors, keep vectors
+that are unit to rounding bit for bit (so normalising twice never moves a direction),
+else scale by the largest component first (so that huge or tiny finite components
+neither overflow nor underflow) and divide by the length. :func:`unit_pair` and
+:func:`unit_sample_row` read one row of a model's arguments with it (a one-row side
+broadcasting, float32 widened exactly), :func:`half_vector` is the normalised wi + wo.
+The array kernels behind :func:`brdf.models.frame.normalize`,
+:func:`brdf.models.frame.prepare_pair` and :func:`brdf.models.frame.prepare_sample_args`
+apply them to whole batches (small batches serially: starting the thread pool costs more
+than the work).
 """
 
 from __future__ import annotations
@@ -44,20 +47,57 @@ def _normalize(x, y, z):
 
 
 @njit(inline="always", **_jit)
-def _pair_row(wi, wo, si, so, ui, uo, ok, q):
+def _unit_row(w, r):
     # np.float64(): float32 rows are widened before any arithmetic (exactly), so they give
     # what their float64 copy gives
-    r = q * si
-    a, x, y, z = _normalize(np.float64(wi[r, 0]), np.float64(wi[r, 1]), np.float64(wi[r, 2]))
-    ui[q, 0] = x
-    ui[q, 1] = y
-    ui[q, 2] = z
-    r = q * so
-    b, x2, y2, z2 = _normalize(np.float64(wo[r, 0]), np.float64(wo[r, 1]), np.float64(wo[r, 2]))
-    uo[q, 0] = x2
-    uo[q, 1] = y2
-    uo[q, 2] = z2
-    ok[q] = a and b and z > 0.0 and z2 > 0.0
+    return _normalize(np.float64(w[r, 0]), np.float64(w[r, 1]), np.float64(w[r, 2]))
+
+
+@njit(inline="always", **_jit)
+def unit_pair(wi, wo, si, so, q):
+    """(ok, unit wi, unit wo) of row q of (wi, wo): ok when both are valid and above the
+    horizon; ``si``/``so`` are 0 for a one-row side (it broadcasts), else 1."""
+    a, ix, iy, iz = _unit_row(wi, q * si)
+    b, ox, oy, oz = _unit_row(wo, q * so)
+    return a and b and iz > 0.0 and oz > 0.0, ix, iy, iz, ox, oy, oz
+
+
+@njit(inline="always", **_jit)
+def unit_sample_row(wo, u, so, su, q):
+    """(ok, unit wo, u0, u1, u2) of row q of ``sample``'s arguments: the uniforms clamped
+    into [0, 1) (0 where any is not finite, and the row not ok), ok when wo is valid and
+    above the horizon and the uniforms finite."""
+    a, ox, oy, oz = _unit_row(wo, q * so)
+    r = q * su
+    u0 = u[r, 0]
+    u1 = u[r, 1]
+    u2 = u[r, 2]
+    finite = math.isfinite(u0) and math.isfinite(u1) and math.isfinite(u2)
+    if finite:
+        u0 = min(max(u0, 0.0), _ONE_MINUS)
+        u1 = min(max(u1, 0.0), _ONE_MINUS)
+        u2 = min(max(u2, 0.0), _ONE_MINUS)
+    else:
+        u0 = u1 = u2 = 0.0
+    return a and finite and oz > 0.0, ox, oy, oz, u0, u1, u2
+
+
+@njit(inline="always", **_jit)
+def half_vector(ix, iy, iz, ox, oy, oz):
+    """The unit half vector (wi + wo) / |wi + wo| of unit wi, wo; +z where wi = -wo."""
+    hx = ix + ox
+    hy = iy + oy
+    hz = iz + oz
+    n2 = hx * hx + hy * hy + hz * hz
+    if not n2 > 1e-300:
+        return 0.0, 0.0, 1.0
+    length = math.sqrt(n2)
+    return hx / length, hy / length, hz / length
+
+
+@njit(inline="always", **_jit)
+def _pair_row(wi, wo, si, so, ui, uo, ok, q):
+    ok[q], ui[q, 0], ui[q, 1], ui[q, 2], uo[q, 0], uo[q, 1], uo[q, 2] = unit_pair(wi, wo, si, so, q)
 
 
 @njit(parallel=True, **_jit)
@@ -79,16 +119,7 @@ def _pair(wi, wo, parallel):
 
 @njit(inline="always", **_jit)
 def _sample_row(wo, u, so, su, uo, uu, ok, q):
-    r = q * so
-    a, x, y, z = _normalize(wo[r, 0], wo[r, 1], wo[r, 2])
-    uo[q, 0] = x
-    uo[q, 1] = y
-    uo[q, 2] = z
-    r = q * su
-    finite = math.isfinite(u[r, 0]) and math.isfinite(u[r, 1]) and math.isfinite(u[r, 2])
-    for k in range(3):
-        uu[q, k] = min(max(u[r, k], 0.0), _ONE_MINUS) if finite else 0.0
-    ok[q] = a and finite and z > 0.0
+    ok[q], uo[q, 0], uo[q, 1], uo[q, 2], uu[q, 0], uu[q, 1], uu[q, 2] = unit_sample_row(wo, u, so, su, q)
 
 
 @njit(parallel=True, **_jit)
@@ -137,6 +168,26 @@ def widen(w: np.ndarray) -> np.ndarray:
     """float32 (N, 3) rows, strided or not, as C-contiguous float64 (numpy's cast of a
     strided (N, 3) view runs one short inner loop per row: 5x slower)."""
     return _widen(w, w.shape[0] >= PARALLEL_ROWS)
+
+
+@njit(parallel=True, **_jit)
+def _normalize_rows(w, parallel):
+    n = w.shape[0]
+    out = np.empty((n, 3))
+    ok = np.empty(n, dtype=np.bool_)
+    if parallel:
+        for q in prange(n):
+            ok[q], out[q, 0], out[q, 1], out[q, 2] = _unit_row(w, q)
+    else:
+        for q in range(n):
+            ok[q], out[q, 0], out[q, 1], out[q, 2] = _unit_row(w, q)
+    return out, ok
+
+
+def normalize_rows(w: np.ndarray):
+    """:func:`_normalize` of each row of float64 or float32 (N, 3): (unit (N, 3), valid (N,))."""
+    w = _layout(w)
+    return _normalize_rows(w, w.shape[0] >= PARALLEL_ROWS)
 
 
 def _layout(w: np.ndarray) -> np.ndarray:

@@ -4,9 +4,9 @@ One kernel per hot path: the table's ``eval`` (both interpolations) runs here fo
 service, the benchmark, the tests and the command line alike.
 
 The conversion to half/difference angles runs inside the kernel so that a query costs
-one pass over memory: for MERL's nearest lookup as :func:`brdf.models.halfdiff.to_halfdiff`
-does it, for the linear lookup by shorter forms of the same angles (:func:`_halfdiff`),
-written without branches so that LLVM vectorises them over a block of queries whose
+one pass over memory: for MERL's nearest lookup by
+:func:`brdf.models.kernels.halfdiff.to_halfdiff`, for the linear lookup by shorter forms of
+the same angles (:func:`_halfdiff`), written without branches so that LLVM vectorises them over a block of queries whose
 coordinates then stay in L1 for the gathers (:func:`_eval_linear`). The linear lookup
 reads one packed float32 array holding c f per channel and the bin weight
 c (0 where not valid; one weight for all channels when they are measured in the same
@@ -21,6 +21,8 @@ import math
 
 import numpy as np
 from numba import njit, prange
+
+from brdf.models.kernels.halfdiff import to_halfdiff
 
 from .prefetch import prefetch
 
@@ -118,34 +120,18 @@ def _atan2_fast(y, x):
 def _halfdiff(ix, iy, iz, ox, oy, oz, exact):
     """(theta_h, theta_d, phi_d) of unit wi, wo above the horizon (phi_d unfolded).
 
-    ``exact``: :func:`brdf.models.halfdiff.to_halfdiff`'s construction (wi rotated into the
-    half vector's frame) with libm's atan2, for MERL's bin-for-bin lookup. Otherwise the
+    ``exact``: :func:`brdf.models.kernels.halfdiff.to_halfdiff` (wi rotated into the
+    half vector's frame, libm's atan2), for MERL's bin-for-bin lookup. Otherwise the
     same angles from shorter chains, for the linear lookup: theta_d = atan2(|wi x wo|,
     1 + wi.wo) (as wi.h = (1 + wi.wo) / |h|, |wi x h| = |wi x wo| / |h|), and phi_d from
     wi's components in that frame scaled by rho |h| > 0 (atan2 needs only their ratio),
     with the polynomial atan2, without branches (it vectorises)."""
+    if exact:
+        theta_h, _, theta_d, phi_d = to_halfdiff(ix, iy, iz, ox, oy, oz)
+        return theta_h, theta_d, phi_d
     hx = ix + ox
     hy = iy + oy
     hz = iz + oz
-    if exact:
-        rho = math.sqrt(hx * hx + hy * hy)
-        length = math.sqrt(rho * rho + hz * hz)
-        if rho > 0.0:
-            inv_rho = 1.0 / rho
-            cp = hx * inv_rho
-            sp = hy * inv_rho
-        else:
-            cp = 1.0
-            sp = 0.0
-        inv_len = 1.0 / length
-        ct = hz * inv_len
-        st = rho * inv_len
-        x = cp * ix + sp * iy
-        y = -sp * ix + cp * iy
-        dx = ct * x - st * iz
-        dz = st * x + ct * iz
-        rd = math.sqrt(dx * dx + y * y)
-        return math.atan2(rho, hz), math.atan2(rd, dz), math.atan2(y, dx)
     rho2 = hx * hx + hy * hy
     rho = math.sqrt(rho2)
     cx = iy * oz - iz * oy
