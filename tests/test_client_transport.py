@@ -340,6 +340,15 @@ def test_proxy_settings_of_the_environment_are_honoured(monkeypatch):
     direct.close()
 
 
+def test_all_proxy_is_used_when_no_proxy_for_the_scheme_is_set(monkeypatch):
+    proxy = Script([(answer(PDF), None, False)])
+    monkeypatch.setenv("ALL_PROXY", f"http://127.0.0.1:{proxy.port}")
+    with Client("http://brdf.invalid:8123", timeout=5) as c:
+        np.testing.assert_array_equal(c.pdf("m", *ROWS), [0.5, 0.25])
+    assert fields(proxy.requests[0][0])[0] == "POST http://brdf.invalid:8123/v1/materials/m/pdf HTTP/1.1"
+    proxy.close()
+
+
 def test_no_answer_times_out():
     s = Script([(b"", None, False)])  # reads the request, never answers
     with Client(f"http://127.0.0.1:{s.port}", timeout=0.3) as c:
