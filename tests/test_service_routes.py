@@ -385,7 +385,12 @@ def test_scene_unknown_material_is_404_and_nothing_loads(client):
 
 
 def test_lru_budget_evicts_least_recently_used():
-    catalog = lambert_catalog(budget_bytes=50)  # each Lambertian holds 24 bytes
+    from brdf import models
+    from brdf.service.catalog import estimate_nbytes
+
+    sizes = {estimate_nbytes(models.from_spec(e.spec)) for e in lambert_catalog()._entries.values()}
+    assert len(sizes) == 1 and min(sizes) > 0  # the three Lambertians hold alike
+    catalog = lambert_catalog(budget_bytes=2.5 * min(sizes))  # room for two of the three
     catalog.brdf("white")
     catalog.brdf("rgb")
     catalog.brdf("white")  # most recent now
