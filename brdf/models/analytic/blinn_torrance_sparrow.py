@@ -26,9 +26,12 @@ distribution  D of the half-vector angle            --     see above      gaussi
 m             roughness (mapped as above)           --     [1e-4, 1]      0.2
 ks            specular scale                        --     [0, 1]         1.0
 kd            diffuse reflectance (color)           --     [0, 1]         0.0
-ior           named optical constants               --     see optics     "Cu"
-eta, k        complex index n + i k per channel     --     see params     --
+ior           named optical constants               --     see optics     -- (Cu)
+eta           index n per channel                   --     [1e-3, 100]    --
+k             extinction k per channel              --     [0, 100]       --
 ============  ====================================  =====  =============  ==========
+
+Without ``ior`` and ``eta`` the index is copper's (``"ior": "Cu"``).
 
 Sampling: lobe by u[:, 0] (see :mod:`brdf.models.analytic.diffuse_specular`), h from
 D(h) cos b (exact inversion for Trowbridge-Reitz and Phong; for the Gaussian, Newton's

@@ -15,17 +15,20 @@ f = (1 - ka - ks) rho / pi + ks D G F / (pi (n.l)(n.v))
 
 Parameters
 ----------
-=======  ===============================================  =====  ==========  =======
-name     meaning                                          unit   range       default
-=======  ===============================================  =====  ==========  =======
-ks       specular fraction                                --     [0, 1]      1.0
-ka       ambient fraction (removed from the diffuse term) --     [0, 1]      0.0
-rho      diffuse reflectance (color)                      --     [0, 1]      0.5
-m        rms slope(s) of the facets                       --     [1e-4, 1]   [0.2]
-weights  weights of the slopes (same length, sum to 1)    --     [0, 1]      [1]
-ior      named optical constants                          --     see optics  "Cu"
-eta, k   complex index n + i k per channel                --     see params  --
-=======  ===============================================  =====  ==========  =======
+=======  ===============================================  =====  ===========  =======
+name     meaning                                          unit   range        default
+=======  ===============================================  =====  ===========  =======
+ks       specular fraction                                --     [0, 1]       1.0
+ka       ambient fraction (removed from the diffuse term) --     [0, 1]       0.0
+rho      diffuse reflectance (color)                      --     [0, 1]       0.5
+m        rms slope(s) of the facets                       --     [1e-4, 1]    [0.2]
+weights  weights of the slopes (same length, sum to 1)    --     [0, 1]       [1]
+ior      named optical constants                          --     see optics   -- (Cu)
+eta      index n per channel                              --     [1e-3, 100]  --
+k        extinction k per channel                         --     [0, 100]     --
+=======  ===============================================  =====  ===========  =======
+
+Without ``ior`` and ``eta`` the index is copper's (``"ior": "Cu"``).
 
 Requires 1 - ka - ks >= 0. With ks = 1 (the default) the surface is pure specular; the
 diffuse term (1 - ka - ks) rho / pi only appears when ks + ka < 1.

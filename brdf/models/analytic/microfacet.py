@@ -17,11 +17,13 @@ distribution  microfacet normal distribution              --     ggx|beckmann gg
 alpha         isotropic roughness (slope std. dev. scale) --     [1e-4, 1]    (*)
 alpha_u       roughness along the tangent x               --     [1e-4, 1]    (*)
 alpha_v       roughness along the bitangent y             --     [1e-4, 1]    (*)
-ior           named optical constants                     --     see optics   "Cu"
-eta, k        complex index n + i k per channel           --     see params   --
+ior           named optical constants                     --     see optics   -- (Cu)
+eta           index n per channel                         --     [1e-3, 100]  --
+k             extinction k per channel                    --     [0, 100]     --
 ============  ==========================================  =====  ===========  =========
 
 (*) give either ``alpha`` or both ``alpha_u`` and ``alpha_v`` (required).
+Without ``ior`` and ``eta`` the index is copper's (``"ior": "Cu"``).
 
 Known limits: single scattering only (energy is lost at high roughness, as with every
 Smith model); no transmission. D, G1 and the visible-normal samplers are those of
