@@ -3,9 +3,9 @@
 
 One pass puts the float64 ``_eval`` result of the valid pairs into the (N, C) answer,
 scattering the rows of valid pairs into a zeroed answer when some pairs are invalid. A
-broadcast result (a constant lobe, one row for every pair) is read where it is: numpy's
-assignment of a broadcast row runs its inner loop once per row of three (0.64 ms for
-65,536 rows, against 0.05-0.1 ms for this pass). Values are copied unchanged.
+broadcast result (a constant lobe, one row for every pair) is read where it is (numpy's
+assignment of a broadcast row runs its inner loop once per row of three). Values are
+copied unchanged.
 """
 
 from __future__ import annotations
