@@ -132,9 +132,10 @@ def _oren_nayar(prm, ix, iy, iz, ox, oy, oz):
         tan_b = so / max(oz, ON_MIN_COS)
     b2 = 2.0 * beta / math.pi
     # sin(alpha) and tan((alpha + beta)/2) = (sin alpha + sin beta)/(cos alpha + cos beta)
-    # from the components (alpha, beta in [0, pi/2]: the larger angle has the larger sine)
+    # from the components (alpha, beta in [0, pi/2]: the larger angle has the larger sine),
+    # the cosines' sum floored as tan(beta)'s cosine is
     sa = max(si, so)
-    tan_half = (si + so) / (iz + oz)
+    tan_half = (si + so) / max(iz + oz, ON_MIN_COS)
     c2 = prm[1] * (sa if cphi >= 0.0 else sa - b2 ** 3)
     c3 = prm[2] * (4.0 * alpha * beta / (math.pi * math.pi)) ** 2
     direct = prm[0] + cphi * c2 * tan_b + (1.0 - abs(cphi)) * c3 * tan_half
