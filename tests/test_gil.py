@@ -17,7 +17,10 @@ from numba.core.dispatcher import Dispatcher
 
 from brdf import models
 
-KERNEL_MODULES = ["brdf.models.kernels.directions", "brdf.models.kernels.microfacet", "brdf.models.kernels.special",
+KERNEL_MODULES = ["brdf.models.kernels.directions", "brdf.models.kernels.distributions",
+                  "brdf.models.kernels.empirical", "brdf.models.kernels.fresnel", "brdf.models.kernels.halfdiff",
+                  "brdf.models.kernels.lobes", "brdf.models.kernels.microfacet", "brdf.models.kernels.results",
+                  "brdf.models.kernels.special", "brdf.models.kernels.warps", "brdf.tabulate.neural.network",
                   "brdf.tabulate.tables.lookup", "brdf.tabulate.sampling.kernels"]
 
 
