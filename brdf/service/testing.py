@@ -9,26 +9,34 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import os
+import re
 import socket
 import subprocess
 import sys
 import tempfile
 import time
+import typing
 import urllib.request
 
-__all__ = ["Running", "free_port", "metric_values", "running_server", "wait_healthy"]
+__all__ = ["Running", "free_port", "metric_values", "running_server", "wait_healthy", "worker_pids"]
 
 
 @dataclasses.dataclass(frozen=True)
 class Running:
-    """A started server: its base URL and process (``pid``; workers are its children)."""
+    """A started server: its base URL and process (``pid``; workers are its children), and
+    the file its output goes to (``log``)."""
 
     url: str
     process: subprocess.Popen
+    log: typing.Any = None
 
     @property
     def pid(self) -> int:
         return self.process.pid
+
+    def worker_pids(self) -> list[int]:
+        """:func:`worker_pids` of this server's log."""
+        return worker_pids(self.log)
 
 
 def metric_values(text: str) -> dict:
@@ -88,7 +96,7 @@ def running_server(args=(), env=None, timeout: float = 60.0, ready_path: str = "
             _stop(proc)
             log.seek(0)
             raise RuntimeError(f"{e}: {log.read().decode(errors='replace')[-2000:]}") from None
-        yield Running(url, proc)
+        yield Running(url, proc, log)
     finally:
         _stop(proc)
         log.close()
@@ -120,6 +128,17 @@ def _wait_workers(log, workers: int, timeout: float, proc: subprocess.Popen) -> 
             raise RuntimeError(f"server exited with status {proc.returncode} before {workers} workers were ready")
         time.sleep(0.05)
     raise RuntimeError(f"{workers} workers were not ready within {timeout} s")
+
+
+def worker_pids(log) -> list[int]:
+    """Pids of the processes that logged :data:`brdf.service.app.READY_LOG` in ``log`` (the
+    server's output file) and are still running, in the order they became ready (a worker
+    that uvicorn restarted logs again under its new pid)."""
+    from .app import READY_LOG
+
+    text = os.pread(log.fileno(), 1 << 24, 0).decode(errors="replace")
+    pids = [int(m) for m in re.findall(re.escape(READY_LOG) + r" (\d+)", text)]
+    return [p for p in dict.fromkeys(pids) if os.path.exists(f"/proc/{p}")]
 
 
 def _stop(proc: subprocess.Popen) -> None:
