@@ -7,6 +7,11 @@ Responses
   rows ``wi.xyz, pdf, weight[C]``. Headers ``X-Channels`` (C) and ``X-Count`` (N) describe
   the shape.
 
+Every answer's size is checked before any work (:func:`check_answer`): rows x columns x 4
+bytes at most ``BRDF_MAX_ANSWER_MB``, where the columns follow from the material's channels
+as above; JSON requests and answers also have a row cap, ``BRDF_MAX_JSON_ROWS``
+(:func:`check_json_rows`).
+
 This is where the float64 results of the model layer become the wire's float32: values
 outside the float32 range are clipped to the largest float32, then rounded to nearest
 (the models never return NaN or Inf, so none is written), exactly
@@ -32,10 +37,31 @@ class BatchTooLarge(Exception):
     """More rows than ``BRDF_MAX_BATCH`` (answered 413)."""
 
 
+class AnswerTooLarge(BatchTooLarge):
+    """An answer over ``BRDF_MAX_ANSWER_MB`` or, as JSON, over ``BRDF_MAX_JSON_ROWS`` rows
+    (answered 413 before any work)."""
+
+
 def check_rows(n: int, max_rows: int) -> None:
     """Raise :class:`BatchTooLarge` when ``n`` exceeds the batch limit."""
     if n > max_rows:
         raise BatchTooLarge(f"batch of {n} rows exceeds the limit of {max_rows} rows (BRDF_MAX_BATCH)")
+
+
+def check_answer(rows: int, columns: int, max_bytes: int) -> None:
+    """Raise :class:`AnswerTooLarge` when ``rows x columns`` float32 values (the binary
+    answer's size, and the measure of a JSON one) exceed ``max_bytes``."""
+    size = rows * columns * _F32.itemsize
+    if size > max_bytes:
+        raise AnswerTooLarge(f"answer of {rows} rows x {columns} columns ({size} bytes as float32) exceeds the "
+                             f"limit of {max_bytes} bytes (BRDF_MAX_ANSWER_MB = {max_bytes / 2**20:g})")
+
+
+def check_json_rows(rows: int, max_rows: int, what: str = "answer") -> None:
+    """Raise :class:`AnswerTooLarge` when a JSON request or answer has more than ``max_rows``."""
+    if rows > max_rows:
+        raise AnswerTooLarge(f"JSON {what} of {rows} rows exceeds the limit of {max_rows} rows "
+                             f"(BRDF_MAX_JSON_ROWS); send {MEDIA_TYPE} rows for larger batches")
 
 
 def pair_views(body: bytes, max_rows: int | None = None) -> tuple[np.ndarray, np.ndarray]:
