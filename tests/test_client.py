@@ -174,7 +174,8 @@ def test_catalog_writes_scene_and_table(url, rng):
         assert e.value.status == 422 and "lambert.albedo" in str(e.value.detail)
         report = c.scene(["half"], needs=["eval"], channels=[500, 600])
         assert report["materials"][0]["channels"] == 2
-        np.testing.assert_allclose(c.eval("half", [0, 0, 1], [0, 0, 1]), [[0.5 / np.pi] * 2], rtol=1e-6)
+        spectral = report["materials"][0]["id"]  # a derived material: "half" keeps its channels
+        np.testing.assert_allclose(c.eval(spectral, [0, 0, 1], [0, 0, 1]), [[0.5 / np.pi] * 2], rtol=1e-6)
         exr = c.table("white", format="exr", shape=(4, 4, 8))
         c.create("white-table", file=exr, filename="white.exr")
         wi, wo = hemisphere(rng, 20), hemisphere(rng, 20)

@@ -370,12 +370,12 @@ def test_scene_loads_exactly_the_named_materials(client):
 
 def test_scene_with_wavelengths_answers_one_channel_per_wavelength(client):
     r = client.post("/v1/scenes", json={"materials": ["white"], "channels": [450, 550, 650, 700]})
-    assert r.json()["materials"][0]["channels"] == 4
-    out = client.post("/v1/materials/white/eval", content=binary([[0, 0, 1]], [[0, 0, 1]]), headers=OCTET)
+    (report,) = r.json()["materials"]
+    assert report["channels"] == 4 and report["base"] == "white" and report["id"] != "white"
+    out = client.post(f"/v1/materials/{report['id']}/eval", content=binary([[0, 0, 1]], [[0, 0, 1]]), headers=OCTET)
     assert out.headers["x-channels"] == "4"
     np.testing.assert_allclose(rows(out.content, 1), 0.8 / np.pi, rtol=1e-6)
-    client.post("/v1/scenes", json={"materials": ["white"], "channels": "rgb"})
-    assert client.get("/v1/materials/white").json()["channels"] == 3
+    assert client.get("/v1/materials/white").json()["channels"] == 3  # a scene changes no material
 
 
 def test_scene_unknown_material_is_404_and_nothing_loads(client):

@@ -7,6 +7,7 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from .catalog import ID_PATTERN
+from .catalog.scenes import MAX_SCENE_WAVELENGTHS
 
 Vec3 = Annotated[list[float], Field(min_length=3, max_length=3, description="x, y, z")]
 MaterialId = Annotated[str, Field(pattern=ID_PATTERN, description="[A-Za-z0-9._-]{1,64}")]
@@ -91,11 +92,17 @@ class SceneRequest(_Strict):
 
     materials: list[MaterialId] = Field(min_length=1, max_length=10_000)
     needs: list[Operation] = Field(default_factory=lambda: ["eval", "sample", "pdf"])
-    channels: Literal["rgb"] | Annotated[list[Wavelength], Field(min_length=1, max_length=256)] = "rgb"
+    channels: Literal["rgb"] | Annotated[list[Wavelength], Field(min_length=1, max_length=MAX_SCENE_WAVELENGTHS)] = Field(
+        "rgb", description="\"rgb\": each material's own channels; or one channel per wavelength (nm), at most "
+                           f"{MAX_SCENE_WAVELENGTHS}, answered by derived materials where they differ from a material's own")
 
 
 class SceneMaterial(BaseModel):
-    id: str
+    id: str = Field(description="the id answering with the scene's channels: the named material, or where the "
+                                "channels differ from its own a derived material <id>.nm<C>-<hash> (the same for "
+                                "the same material and wavelengths); the named material is left unchanged")
+    base: str = Field(description="the id the scene named")
+    derived: bool = Field(description="whether id is a derived material")
     channels: int
     needs: list[str]
     load_seconds: float = Field(description="building the BRDF (0 if it was loaded already)")

@@ -20,7 +20,7 @@ from brdf import models
 
 from . import scenes
 from .cache import MemoryCache
-from .entries import (WRITTEN, Entry, MaterialExists, MaterialNotFound, MaterialReadOnly, builtin_entries,
+from .entries import (WRITTEN, Conflict, Entry, MaterialExists, MaterialNotFound, MaterialReadOnly, builtin_entries,
                       check_id, check_request_spec, parse_entries, read_document)
 from .store import SharedStore
 
@@ -42,6 +42,7 @@ class Catalog:
         self.store = None if store is None else SharedStore(store)
         self._entries: dict[str, Entry] = {}
         self._lock = threading.RLock()
+        self.derived = scenes.DerivedMaterials()  # materials of API scenes (see scenes)
         for item in entries:
             self._entries[item["id"]] = Entry(item["id"], item["spec"], item.get("description", ""),
                                               item.get("origin", "builtin"))
@@ -79,6 +80,8 @@ class Catalog:
                 entry = None
             if entry is None:
                 entry = self._adopt(self.store.read(material_id))
+        if entry is None:
+            entry = self._derived_entry(material_id)
         if entry is None:
             raise MaterialNotFound(material_id)
         return entry
@@ -131,7 +134,9 @@ class Catalog:
             self.cache.hold(entry)
 
     def set_wavelengths(self, material_id: str, wavelengths) -> bool:
-        """Answer with one channel per wavelength (``None``: the spec's own); True if changed."""
+        """Make the material itself answer with one channel per wavelength (``None``: the
+        spec's own); True if changed. Every client sees the change: only start-up scenes
+        (operator configuration) do this, API scenes get :meth:`derive`d materials."""
         entry = self.entry(material_id)
         target = scenes.with_wavelengths(entry.spec, wavelengths) if wavelengths is not None else None
         with entry.lock:
@@ -147,15 +152,67 @@ class Catalog:
                 raise
         return True
 
-    def prepare_scene(self, ids, needs, wavelengths=None) -> dict:
-        """:func:`brdf.service.catalog.scenes.prepare_scene` on this catalog."""
-        return scenes.prepare_scene(self, ids, needs, wavelengths)
+    def derive(self, material_id: str, wavelengths) -> str:
+        """The id answering ``material_id`` with one channel per wavelength, without changing
+        what ``material_id`` answers: itself when its channels are these already (or
+        ``wavelengths`` is ``None``), else a derived material (:mod:`.scenes`), made on first
+        use. A derived id names its base material's spec, so naming one derives from its base.
+
+        Raises ``DerivedMaterialTooLarge`` when the derived material would hold more than the
+        cache budget (estimated from the built base, per channel), ``Conflict`` when a
+        catalog material has the derived id.
+        """
+        if wavelengths is None:
+            self.entry(material_id)
+            return material_id
+        held = self.derived.get(material_id)
+        base = self.entry(held[1] if held is not None else material_id)
+        if scenes.spec_wavelengths(base.active_spec or base.spec) == [float(w) for w in wavelengths]:
+            return base.id
+        base_channels = max(int(self.brdf(base.id).channels), 1)
+        estimate = base.nbytes * len(wavelengths) / base_channels
+        if estimate > self.cache.budget_bytes:
+            raise scenes.DerivedMaterialTooLarge(
+                f"material {base.id!r} with {len(wavelengths)} wavelengths would hold about {estimate / 2**20:.0f} MiB, "
+                f"more than the cache budget of {self.cache.budget_bytes / 2**20:.0f} MiB (BRDF_CACHE_MB)")
+        name = scenes.derived_id(base.id, base.spec, wavelengths)
+        if name in self._entries or (self.store is not None and self.store.exists(name)):
+            raise Conflict(f"material {name!r} exists in the catalog: cannot derive {base.id!r} under that id")
+        entry, forgotten = self.derived.add(base, wavelengths)
+        for old in forgotten:
+            self.cache.drop(old)
+        return entry.id
+
+    def _derived_entry(self, material_id: str) -> Entry | None:
+        """The derived material of that id, while its base exists with the spec it was
+        derived from (a base deleted or re-created takes its derived materials with it)."""
+        held = self.derived.get(material_id)
+        if held is None:
+            return None
+        entry, base_id, base_spec = held
+        try:
+            current = self.entry(base_id).spec
+        except MaterialNotFound:
+            current = None
+        if current != base_spec:
+            self.derived.discard(material_id)
+            self.cache.drop(entry)
+            return None
+        return entry
+
+    def prepare_scene(self, ids, needs, wavelengths=None, in_place: bool = False) -> dict:
+        """:func:`brdf.service.catalog.scenes.prepare_scene` on this catalog (``in_place``:
+        set the materials' own channels, for start-up scenes only)."""
+        return scenes.prepare_scene(self, ids, needs, wavelengths, in_place)
 
     # -- writes ---------------------------------------------------------------------
     def add(self, material_id: str, spec: dict, description: str = "", origin: str = "api",
             files=()) -> Entry:
         """Add a material after checking that its spec builds (raises ``ValueError``)."""
         check_id(material_id)
+        if scenes.is_derived_id(material_id):
+            raise ValueError(f"id: {material_id!r} has the form reserved for scenes' derived materials "
+                             "(<id>.nm<C>-<hash>)")
         models.registry.parse_spec(spec)
         if origin == "api":
             check_request_spec(spec)

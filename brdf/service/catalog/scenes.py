@@ -1,16 +1,80 @@
 """Scene preparation: build exactly the materials a render names, with the channels it asks
 for, and what its operations use (``POST /v1/scenes``, ``BRDF_SCENE`` at start-up).
 
-A scene with wavelengths rebuilds each named material with one channel per wavelength (its
-spec's innermost ``source`` gets them); materials it does not name are left as they are.
+Materials are shared by every client, so a scene sent over the API never changes what an
+id answers. A scene whose channels (wavelengths) differ from a material's own gets a
+*derived* material instead, answering one channel per wavelength under an id of its own::
+
+    <id>.nm<C>-<h>      e.g.  gold.nm4-3f9a1c2b7d0e
+
+``C`` is the number of wavelengths and ``h`` the first 12 hex digits of the SHA-256 of the
+base id, its spec and the wavelengths (:func:`derived_id`), so the same scene on the same
+catalog always gets the same id, and a base material re-created with another spec gets
+another one. The base id is shortened when the whole would exceed the 64 characters of an
+id. Ids of this form are reserved: no material can be created with one.
+
+A derived material is built from the base's spec with the wavelengths given to its
+innermost ``source`` (:func:`with_wavelengths`), held in the catalog's memory cache under
+``BRDF_CACHE_MB`` and evicted like any other (rebuilt on its next use). At most
+:data:`MAX_DERIVED` derived records are kept per worker (the least recently prepared are
+forgotten: their ids answer 404 until a scene asks for them again), and a derived material
+is forgotten with its base. A scene asks for at most :data:`MAX_SCENE_WAVELENGTHS`
+wavelengths.
+
+A start-up scene (``BRDF_SCENE``) is the operator's configuration: it sets the catalog
+materials' own channels (``in_place``), so ``gold`` itself answers with its wavelengths.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
+import re
+import threading
 import time
+from collections import OrderedDict
 
 from .. import compute
+from ..codec import BatchTooLarge
+from .entries import Conflict, Entry
+
+#: most wavelengths a scene may ask for: the channels a spectral table may hold in an OpenEXR
+#: file (``brdf.tabulate.limits.EXR_MAX_CHANNELS``), so a derived material can be exported
+#: with ``GET /v1/materials/{id}/table`` and uploaded again
+MAX_SCENE_WAVELENGTHS = 64
+#: derived materials one worker remembers (least recently prepared forgotten first)
+MAX_DERIVED = 1024
+_HASH_DIGITS = 12
+DERIVED_PATTERN = rf"\.nm[0-9]{{1,3}}-[0-9a-f]{{{_HASH_DIGITS}}}"
+_DERIVED_RE = re.compile(DERIVED_PATTERN + r"\Z")
+_ID_MAX = 64
+
+
+class DerivedMaterialTooLarge(BatchTooLarge):
+    """A derived material whose estimated memory exceeds the cache budget (answered 413,
+    like every request over a size limit)."""
+
+
+def derived_id(base_id: str, base_spec: dict, wavelengths) -> str:
+    """The id of ``base_id`` (with spec ``base_spec``) answering one channel per wavelength."""
+    key = json.dumps([base_id, base_spec, [float(w) for w in wavelengths]], sort_keys=True,
+                     separators=(",", ":"))
+    suffix = f".nm{len(wavelengths)}-{hashlib.sha256(key.encode()).hexdigest()[:_HASH_DIGITS]}"
+    return base_id[:_ID_MAX - len(suffix)] + suffix
+
+
+def is_derived_id(material_id: str) -> bool:
+    """Whether an id has the reserved form of a derived material (``<id>.nm<C>-<hash>``)."""
+    return bool(_DERIVED_RE.search(material_id))
+
+
+def spec_wavelengths(spec: dict) -> list[float] | None:
+    """The wavelengths of a spec's innermost ``source`` (``None``: its own RGB channels)."""
+    inner = spec
+    while isinstance(inner.get("source"), dict):
+        inner = inner["source"]
+    w = inner.get("wavelengths")
+    return None if w is None else [float(x) for x in w]
 
 
 def with_wavelengths(spec: dict, wavelengths) -> dict:
@@ -25,24 +89,82 @@ def with_wavelengths(spec: dict, wavelengths) -> dict:
     return spec
 
 
-def prepare_scene(catalog, ids, needs, wavelengths=None) -> dict:
-    """Build the named materials of ``catalog`` (with ``wavelengths`` channels, if given)
-    and what ``needs`` uses of them (:func:`brdf.service.compute.prepare`); report time and
-    memory. Every id is looked up before any work starts (``MaterialNotFound``)."""
+class DerivedMaterials:
+    """The derived materials of one catalog: id -> (entry, base id, base spec), at most
+    ``limit``, in least-recently-prepared order."""
+
+    def __init__(self, limit: int = MAX_DERIVED):
+        self.limit = limit
+        self._items: OrderedDict[str, tuple[Entry, str, dict]] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+    def get(self, material_id: str) -> tuple[Entry, str, dict] | None:
+        with self._lock:
+            return self._items.get(material_id)
+
+    def add(self, base: Entry, wavelengths) -> tuple[Entry, list[Entry]]:
+        """The derived entry of ``base`` for ``wavelengths`` (the one held, if any) and the
+        entries forgotten to stay within the limit (to be unloaded by the caller)."""
+        material_id = derived_id(base.id, base.spec, wavelengths)
+        spec = with_wavelengths(base.spec, wavelengths)
+        with self._lock:
+            held = self._items.get(material_id)
+            if held is not None:
+                if held[0].spec != spec:  # a hash collision: never answer with another spec
+                    raise Conflict(f"derived material {material_id!r} exists with other wavelengths")
+                self._items.move_to_end(material_id)
+                return held[0], []
+            description = f"{base.id} with {len(wavelengths)} wavelengths (a scene's derived material)"
+            entry = Entry(material_id, spec, description, "scene")
+            self._items[material_id] = (entry, base.id, base.spec)
+            forgotten = []
+            while len(self._items) > self.limit:
+                forgotten.append(self._items.popitem(last=False)[1][0])
+            return entry, forgotten
+
+    def discard(self, material_id: str) -> Entry | None:
+        with self._lock:
+            held = self._items.pop(material_id, None)
+            return None if held is None else held[0]
+
+    def of_base(self, base_id: str) -> list[str]:
+        with self._lock:
+            return [k for k, (_, b, _) in self._items.items() if b == base_id]
+
+
+def prepare_scene(catalog, ids, needs, wavelengths=None, in_place: bool = False) -> dict:
+    """Build the named materials of ``catalog`` with ``wavelengths`` channels (``None``: their
+    own) and what ``needs`` uses of them (:func:`brdf.service.compute.prepare`); report the
+    id answering each (a derived one where the channels differ; the named one with
+    ``in_place``, which sets the catalog material's own channels), time and memory.
+
+    Every id is looked up before any work starts (``MaterialNotFound``).
+    """
     ids = list(dict.fromkeys(ids))
+    if wavelengths is not None and len(wavelengths) > MAX_SCENE_WAVELENGTHS:
+        raise ValueError(f"channels: {len(wavelengths)} wavelengths; a scene may ask for at most "
+                         f"{MAX_SCENE_WAVELENGTHS}")
     for material_id in ids:
         catalog.entry(material_id)
     t0 = time.perf_counter()
     reports = []
     for material_id in ids:
         t1 = time.perf_counter()
-        catalog.set_wavelengths(material_id, wavelengths)
-        brdf = catalog.brdf(material_id)
+        if in_place:
+            catalog.set_wavelengths(material_id, wavelengths)
+            answering = material_id
+        else:
+            answering = catalog.derive(material_id, wavelengths)
+        brdf = catalog.brdf(answering)
         load_s = time.perf_counter() - t1
         prepare_s = compute.prepare(brdf, needs)
-        entry = catalog.entry(material_id)
+        entry = catalog.entry(answering)
         catalog.cache.hold(entry)  # what the preparation built counts against the budget
-        reports.append({"id": material_id, "channels": int(brdf.channels), "needs": list(needs),
+        reports.append({"id": answering, "base": material_id, "derived": answering != material_id,
+                        "channels": int(brdf.channels), "needs": list(needs),
                         "load_seconds": load_s, "prepare_seconds": prepare_s,
                         "memory_bytes": entry.held_bytes})
     return {"materials": reports, "seconds": time.perf_counter() - t0,

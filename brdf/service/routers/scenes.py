@@ -1,4 +1,9 @@
-"""Scenes: prepare exactly the materials (and operations) a render needs."""
+"""Scenes: prepare exactly the materials (and operations) a render needs.
+
+Preparing is open to every client (no token) because it changes no material's answers:
+wavelengths other than a material's own are served by derived materials, whose ids the
+answer gives (:mod:`brdf.service.catalog.scenes`).
+"""
 
 from __future__ import annotations
 
@@ -7,7 +12,7 @@ from starlette.concurrency import run_in_threadpool
 
 from ..catalog import Catalog
 from ..deps import get_catalog
-from ..schemas import SceneRequest, SceneResponse
+from ..schemas import Error, SceneRequest, SceneResponse
 from ._docs import BAD_INPUT, NOT_FOUND
 
 router = APIRouter(prefix="/v1", tags=["scenes"])
@@ -17,8 +22,20 @@ def scene_wavelengths(scene: SceneRequest):
     return None if scene.channels == "rgb" else list(scene.channels)
 
 
-@router.post("/scenes", summary="load the named materials and build what the needs use",
-             responses={**NOT_FOUND, **BAD_INPUT})
+@router.post("/scenes", summary="load the named materials and build what the needs use; other channels "
+             "(wavelengths) get derived materials <id>.nm<C>-<hash>, named in the answer",
+             responses={**NOT_FOUND, **BAD_INPUT,
+                        409: {"model": Error, "description": "a catalog material has the derived id"},
+                        413: {"model": Error, "description": "a derived material larger than the cache budget"}})
 async def prepare_scene(scene: SceneRequest, catalog: Catalog = Depends(get_catalog)) -> SceneResponse:
+    """Build the named materials and what ``needs`` uses of them, and report time and memory.
+
+    ``channels`` other than a material's own (a list of wavelengths, at most 64) never change
+    what its id answers for other clients: the scene gets a derived material, id
+    ``<id>.nm<C>-<hash>`` (C wavelengths; the hash of the id, its spec and the wavelengths),
+    built from the material's spec with those wavelengths and evicted from memory like any
+    other; query it by the ``id`` the answer gives for each material. ``"rgb"`` (the
+    default) keeps each material's own channels.
+    """
     return await run_in_threadpool(catalog.prepare_scene, scene.materials, scene.needs,
                                    scene_wavelengths(scene))
