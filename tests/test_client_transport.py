@@ -2,13 +2,15 @@
 every way RFC 9112 lets an answer come back (a length, chunks, the connection closing,
 interim answers, HTTP/1.0, bytes trickled one at a time), connections kept alive, proxies
 and certificates from the environment, and the careful reading of answers: error bodies
-read up to a bound, answers other than the rows asked for refused, ambiguous or malformed
-framing a protocol error, and a connection with bytes left unread never reused. The
+read up to a bound (however they are framed), answers other than the rows asked for
+refused, ambiguous, repeated or malformed framing a protocol error, heads read within
+bounds, and a connection with bytes left unread (or arriving unasked) never reused. The
 answers are written out by hand here."""
 
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import shutil
 import socket
 import ssl
@@ -400,3 +402,155 @@ def test_https_with_a_certificate_from_the_environment(tmp_path, rng, monkeypatc
         np.testing.assert_array_equal(c.pdf("m", *ROWS), [0.5, 0.25])
     assert s.requests[0][1] == np.hstack([wi, wo]).astype("<f4").tobytes() and s.connections == 1
     s.close()
+
+
+# -- a hostile server: what the cases above leave out -------------------------------------
+
+
+@pytest.mark.parametrize("bad,message", [
+    (shaped("HTTP/1.1 200 OK\r\nX-Count: 2\r\nX-Channels: 1\r\nContent-Length: 8\r\nContent-Length: 8\r\n", OK_BODY),
+     "malformed Content-Length"),  # one value twice: urllib3 takes it, the client does not
+    (shaped("HTTP/1.1 200 OK\r\nX-Count: 2\r\nX-Channels: 1\r\nContent-Length: +8\r\n", OK_BODY),
+     "malformed Content-Length"),
+    (shaped("HTTP/1.1 200 OK\r\nX-Count: 2\r\nX-Channels: 1\r\nContent-Length: -1\r\n", OK_BODY),
+     "malformed Content-Length"),  # http.client would read it as no length: up to the close
+    (shaped("HTTP/1.1 200 OK\r\nX-Count: 2\r\nX-Channels: 1\r\nTransfer-Encoding: chunked\r\n"
+            "Transfer-Encoding: chunked\r\n", b"8\r\n" + OK_BODY + b"\r\n0\r\n\r\n"), "transfer coding other than chunked"),
+    (shaped("HTTP/1.1 200 OK\r\nX-Count: 2\r\nX-Channels: 1\r\nX-Channels: 1\r\nContent-Length: 8\r\n", OK_BODY),
+     "x-channels: expected one decimal number"),
+    (shaped("HTTP/1.1 200 OK\r\nX-Count: +2\r\nX-Channels: 1\r\nContent-Length: 8\r\n", OK_BODY),
+     "x-count: expected one decimal number"),
+    (shaped("HTTP/1.1 200 OK\r\nX-Count: 0000000000002\r\nX-Channels: 1\r\nContent-Length: 8\r\n", OK_BODY),
+     "x-count: expected one decimal number"),
+])
+def test_repeated_or_signed_framing_headers_are_refused(script, bad, message):
+    """Framing that urllib3 (http.client) would read one way and another reader another:
+    refused, and the connection not reused."""
+    s, c = script((bad, None, False), (answer(PDF), None, False))
+    with c:
+        with pytest.raises(ProtocolError, match=message):
+            c.pdf("m", *ROWS)
+        np.testing.assert_array_equal(c.pdf("m", *ROWS), [0.5, 0.25])
+    assert len(s.requests) == 2 and s.connections == 2
+
+
+@pytest.mark.parametrize("bad", [
+    b"HTTP/1.1 200 OK\r\n" + b"X-A: b\r\n" * 1000 + b"\r\n",  # more header lines than http.client reads
+    b"HTTP/1.1 200 OK\r\nX-Long: " + b"a" * (100 << 10) + b"\r\n\r\n",  # a line over its 64 KiB
+    b"HTTP/1.1 200 " + b"O" * (100 << 10) + b"\r\n\r\n",  # a status line over it
+])
+def test_heads_without_bound_are_protocol_errors(script, bad):
+    """A head is read no further than http.client's bounds (100 fields, 64 KiB a line)."""
+    s, c = script((bad, None, True), (answer(PDF), None, False), retries=0)
+    with c:
+        with pytest.raises(ProtocolError):
+            c.pdf("m", *ROWS)
+        np.testing.assert_array_equal(c.pdf("m", *ROWS), [0.5, 0.25])
+    assert s.connections == 2
+
+
+def _chunks(data: bytes, size: int = 1 << 16) -> bytes:
+    return b"".join(b"%x\r\n%s\r\n" % (len(data[i:i + size]), data[i:i + size])
+                    for i in range(0, len(data), size)) + b"0\r\n\r\n"
+
+
+@pytest.mark.parametrize("framing", ["chunked", "to the close"])
+def test_error_bodies_without_a_length_are_read_up_to_the_bound(script, framing):
+    """A 3 MiB error body in chunks, or delimited by the connection closing: the first MiB
+    is read, the rest left unread with its connection."""
+    huge = b"y" * (3 << 20)
+    if framing == "chunked":
+        bad = b"HTTP/1.1 503 Busy\r\nTransfer-Encoding: chunked\r\n\r\n" + _chunks(huge)
+    else:
+        bad = b"HTTP/1.1 503 Busy\r\n\r\n" + huge
+    s, c = script((bad, None, framing != "chunked"), (answer(PDF), None, False))
+    with c:
+        with pytest.raises(APIError) as e:
+            c.pdf("m", *ROWS)
+        assert e.value.status == 503
+        assert e.value.detail == "y" * ERROR_BODY_LIMIT + f" [error body cut at {ERROR_BODY_LIMIT} bytes]"
+        np.testing.assert_array_equal(c.pdf("m", *ROWS), [0.5, 0.25])
+    assert s.connections == 2
+
+
+def test_the_async_client_reads_error_bodies_and_framing_alike(rng):
+    huge = b"z" * (3 << 20)
+    s = Script([(b"HTTP/1.1 500 Internal\r\nContent-Length: %d\r\n\r\n" % len(huge) + huge, None, False),
+                (shaped("HTTP/1.1 200 OK\r\nX-Count: 2\r\nX-Channels: 1\r\nContent-Length: 8\r\nContent-Length: 8\r\n",
+                        OK_BODY), None, False),
+                (answer(PDF), None, False)])
+
+    async def run():
+        async with AsyncClient(f"http://127.0.0.1:{s.port}", concurrency=1, timeout=5) as c:
+            with pytest.raises(APIError) as e:
+                await c.pdf("m", *ROWS)
+            assert e.value.detail.endswith(f" [error body cut at {ERROR_BODY_LIMIT} bytes]")
+            assert len(e.value.detail) == ERROR_BODY_LIMIT + len(f" [error body cut at {ERROR_BODY_LIMIT} bytes]")
+            with pytest.raises(ProtocolError, match="malformed Content-Length"):
+                await c.pdf("m", *ROWS)
+            return await c.pdf("m", *ROWS)
+
+    np.testing.assert_array_equal(asyncio.run(run()), [0.5, 0.25])
+    s.close()
+    assert s.connections == 3  # neither refused answer's connection was reused
+
+
+def test_an_error_body_cut_short_on_an_open_connection_times_out_and_is_not_reused():
+    """422 declares 100 bytes, sends 18 and keeps the connection open: the read times out
+    (a TransportError, not a hang), and the next query goes on a new connection."""
+    s = Script([(b'HTTP/1.1 422 Unprocessable\r\nContent-Length: 100\r\n\r\n{"detail":"short"}', None, False),
+                (answer(PDF), None, False), (answer(PDF), None, False)])
+    with Client(f"http://127.0.0.1:{s.port}", timeout=0.5, retries=0) as c:
+        with pytest.raises(TransportError):
+            c.pdf("m", *ROWS)
+        np.testing.assert_array_equal(c.pdf("m", *ROWS), [0.5, 0.25])
+    s.close()
+    assert s.connections == 2
+
+
+def test_bytes_that_arrive_on_an_idle_kept_alive_connection_are_never_an_answer():
+    """Once the client has read a whole answer, the server sends, unasked, what looks like
+    an answer of other values; the client's next query must not take it as its own: the
+    kept-alive connection with bytes waiting on it is dropped and the query sent on a new
+    one (a query on the old one would be answered too, so only the junk can fail it)."""
+    listener = socket.create_server(("127.0.0.1", 0))
+    port = listener.getsockname()[1]
+    read_first, sent_junk = threading.Event(), threading.Event()
+    connections = []
+
+    def handle(conn, first):
+        with conn, conn.makefile("rb") as f, contextlib.suppress(OSError):  # the client drops it
+            while True:
+                head = b""
+                while not head.endswith(b"\r\n\r\n"):
+                    line = f.readline()
+                    if not line:
+                        return
+                    head += line
+                f.read(int(fields(head)[1].get("content-length", "0")))
+                if first:
+                    first = False
+                    conn.sendall(answer(PDF))
+                    read_first.wait(5)
+                    conn.sendall(answer([[9.0], [9.0]]))  # unasked
+                    sent_junk.set()
+                else:
+                    conn.sendall(answer([[0.125], [0.0625]]))
+
+    def serve():
+        while True:
+            try:
+                conn, _ = listener.accept()
+            except OSError:
+                return
+            connections.append(conn)
+            threading.Thread(target=handle, args=(conn, len(connections) == 1), daemon=True).start()
+
+    threading.Thread(target=serve, daemon=True).start()
+    with Client(f"http://127.0.0.1:{port}", timeout=5, retries=0) as c:
+        np.testing.assert_array_equal(c.pdf("m", *ROWS), [0.5, 0.25])
+        read_first.set()
+        assert sent_junk.wait(5)
+        np.testing.assert_array_equal(c.pdf("m", *ROWS), [0.125, 0.0625])
+    listener.close()
+    assert len(connections) == 2
