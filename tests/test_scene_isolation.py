@@ -235,3 +235,41 @@ def test_startup_scene_sets_the_catalog_material_s_own_channels(tmp_path):
         got, channels = eval_rows(c, "white", wi, wo)
         assert channels == "4"
         np.testing.assert_allclose(got, expected({**WHITE, "wavelengths": W4}, wi, wo), rtol=2.0**-22)
+
+
+def test_derived_materials_are_shared_by_workers_using_one_data_folder(tmp_path):
+    store = tmp_path / "materials"
+    worker_a, worker_b = make_catalog(store=store), make_catalog(store=store)  # two workers' catalogs
+    derived = worker_a.prepare_scene(["gold"], ["eval"], W4)["materials"][0]["id"]
+    assert worker_b.derived.get(derived) is None  # nothing in worker b's memory yet
+    wi, wo = directions(16)
+    want = expected({**GOLD, "wavelengths": W4}, wi, wo)
+    got = np.clip(worker_b.brdf(derived).eval(wi, wo), -F32_MAX, F32_MAX).astype(np.float32)
+    np.testing.assert_allclose(got, want, rtol=2.0**-22, atol=0)
+    assert worker_b.brdf("gold").channels == 3 and worker_a.brdf("gold").channels == 3
+    # naming the shared derived id in a scene on worker b derives from its base
+    assert worker_b.derive(derived, [500.0, 600.0]) == worker_a.derive("gold", [500.0, 600.0])
+    # a record that does not match its base's spec is ignored
+    record = next((tmp_path / "derived").glob("*.json"))
+    assert oct(record.stat().st_mode & 0o777) == "0o600"
+    other = Catalog([{"id": "gold", "spec": {**GOLD, "alpha": 0.5}}], store=store)  # another catalog file
+    with pytest.raises(KeyError):
+        other.entry(derived)
+    # records on disk are bounded like those in memory
+    worker_a.derived.limit = 2
+    for k in range(4):
+        worker_a.derive("white", [400.0 + k])
+    assert len(list((tmp_path / "derived").glob("*.json"))) == 2
+
+
+def test_a_created_material_s_derived_record_follows_it_across_workers(tmp_path):
+    store = tmp_path / "materials"
+    worker_a, worker_b = make_catalog(store=store), make_catalog(store=store)
+    worker_a.add("mine", WHITE)
+    derived = worker_a.derive("mine", W4)
+    assert worker_b.brdf(derived).channels == 4
+    worker_a.remove("mine")
+    with pytest.raises(KeyError):
+        worker_b.entry(derived)
+    with pytest.raises(KeyError):
+        worker_a.entry(derived)

@@ -42,7 +42,8 @@ class Catalog:
         self.store = None if store is None else SharedStore(store)
         self._entries: dict[str, Entry] = {}
         self._lock = threading.RLock()
-        self.derived = scenes.DerivedMaterials()  # materials of API scenes (see scenes)
+        # materials of API scenes (see scenes), their records shared beside the store's
+        self.derived = scenes.DerivedMaterials(folder=None if store is None else Path(store).parent / "derived")
         for item in entries:
             self._entries[item["id"]] = Entry(item["id"], item["spec"], item.get("description", ""),
                                               item.get("origin", "builtin"))
@@ -162,11 +163,11 @@ class Catalog:
         cache budget (estimated from the built base, per channel), ``Conflict`` when a
         catalog material has the derived id.
         """
+        named = self.entry(material_id)  # a derived id another worker prepared is read here
         if wavelengths is None:
-            self.entry(material_id)
             return material_id
         held = self.derived.get(material_id)
-        base = self.entry(held[1] if held is not None else material_id)
+        base = self.entry(held[1]) if held is not None else named
         if scenes.spec_wavelengths(base.active_spec or base.spec) == [float(w) for w in wavelengths]:
             return base.id
         base_channels = max(int(self.brdf(base.id).channels), 1)
@@ -188,7 +189,7 @@ class Catalog:
         derived from (a base deleted or re-created takes its derived materials with it)."""
         held = self.derived.get(material_id)
         if held is None:
-            return None
+            return self._shared_derived(material_id)
         entry, base_id, base_spec = held
         try:
             current = self.entry(base_id).spec
@@ -198,6 +199,24 @@ class Catalog:
             self.derived.discard(material_id)
             self.cache.drop(entry)
             return None
+        return entry
+
+    def _shared_derived(self, material_id: str) -> Entry | None:
+        """A derived material another worker prepared (its shared record), if its id is
+        still the one of its base's current spec and wavelengths."""
+        found = self.derived.read(material_id)
+        if found is None:
+            return None
+        base_id, wavelengths = found
+        try:
+            base = self.entry(base_id)
+        except MaterialNotFound:
+            return None
+        if scenes.derived_id(base.id, base.spec, wavelengths) != material_id:
+            return None
+        entry, forgotten = self.derived.add(base, wavelengths, share=False)
+        for old in forgotten:
+            self.cache.drop(old)
         return entry
 
     def prepare_scene(self, ids, needs, wavelengths=None, in_place: bool = False) -> dict:

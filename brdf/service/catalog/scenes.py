@@ -11,15 +11,24 @@ id answers. A scene whose channels (wavelengths) differ from a material's own ge
 base id, its spec and the wavelengths (:func:`derived_id`), so the same scene on the same
 catalog always gets the same id, and a base material re-created with another spec gets
 another one. The base id is shortened when the whole would exceed the 64 characters of an
-id. Ids of this form are reserved: no material can be created with one.
+id. Ids of this form are reserved: no material can be created with one. A derived material
+answers every query route and ``GET /v1/materials/{id}`` but is not listed by
+``GET /v1/materials`` (it belongs to the scenes that asked for it).
 
 A derived material is built from the base's spec with the wavelengths given to its
 innermost ``source`` (:func:`with_wavelengths`), held in the catalog's memory cache under
 ``BRDF_CACHE_MB`` and evicted like any other (rebuilt on its next use). At most
-:data:`MAX_DERIVED` derived records are kept per worker (the least recently prepared are
-forgotten: their ids answer 404 until a scene asks for them again), and a derived material
-is forgotten with its base. A scene asks for at most :data:`MAX_SCENE_WAVELENGTHS`
+:data:`MAX_DERIVED` derived records are kept (the least recently prepared are forgotten:
+their ids answer 404 until a scene asks for them again), and a derived material is
+forgotten with its base. A scene asks for at most :data:`MAX_SCENE_WAVELENGTHS`
 wavelengths.
+
+With a data folder (``BRDF_DATA_DIR``) the records are shared by the workers: each is a
+small JSON file ``derived/<hash of the id>.json`` holding the base id and the wavelengths
+(written atomically, the service's user only; at most :data:`MAX_DERIVED` files, the
+oldest removed), so a derived id prepared by one worker answers on every worker. A worker
+reading a record recomputes the id from the base's current spec and ignores a record that
+does not match it.
 
 A start-up scene (``BRDF_SCENE``) is the operator's configuration: it sets the catalog
 materials' own channels (``in_place``), so ``gold`` itself answers with its wavelengths.
@@ -29,10 +38,13 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
+import os
 import re
 import threading
 import time
 from collections import OrderedDict
+from pathlib import Path
 
 from .. import compute
 from ..codec import BatchTooLarge
@@ -48,6 +60,9 @@ _HASH_DIGITS = 12
 DERIVED_PATTERN = rf"\.nm[0-9]{{1,3}}-[0-9a-f]{{{_HASH_DIGITS}}}"
 _DERIVED_RE = re.compile(DERIVED_PATTERN + r"\Z")
 _ID_MAX = 64
+#: a temporary record older than this (seconds) was left by a killed worker
+_STALE_TMP_S = 60.0
+log = logging.getLogger("brdf.service")
 
 
 class DerivedMaterialTooLarge(BatchTooLarge):
@@ -91,10 +106,12 @@ def with_wavelengths(spec: dict, wavelengths) -> dict:
 
 class DerivedMaterials:
     """The derived materials of one catalog: id -> (entry, base id, base spec), at most
-    ``limit``, in least-recently-prepared order."""
+    ``limit``, in least-recently-prepared order; with a ``folder``, their records shared
+    with the other workers using it."""
 
-    def __init__(self, limit: int = MAX_DERIVED):
+    def __init__(self, limit: int = MAX_DERIVED, folder: Path | None = None):
         self.limit = limit
+        self.folder = None if folder is None else Path(folder)
         self._items: OrderedDict[str, tuple[Entry, str, dict]] = OrderedDict()
         self._lock = threading.Lock()
 
@@ -105,25 +122,86 @@ class DerivedMaterials:
         with self._lock:
             return self._items.get(material_id)
 
-    def add(self, base: Entry, wavelengths) -> tuple[Entry, list[Entry]]:
+    def add(self, base: Entry, wavelengths, share: bool = True) -> tuple[Entry, list[Entry]]:
         """The derived entry of ``base`` for ``wavelengths`` (the one held, if any) and the
-        entries forgotten to stay within the limit (to be unloaded by the caller)."""
+        entries forgotten to stay within the limit (to be unloaded by the caller);
+        ``share``: write (or refresh) its record for the other workers."""
         material_id = derived_id(base.id, base.spec, wavelengths)
         spec = with_wavelengths(base.spec, wavelengths)
+        forgotten = []
         with self._lock:
             held = self._items.get(material_id)
             if held is not None:
                 if held[0].spec != spec:  # a hash collision: never answer with another spec
                     raise Conflict(f"derived material {material_id!r} exists with other wavelengths")
                 self._items.move_to_end(material_id)
-                return held[0], []
-            description = f"{base.id} with {len(wavelengths)} wavelengths (a scene's derived material)"
-            entry = Entry(material_id, spec, description, "scene")
-            self._items[material_id] = (entry, base.id, base.spec)
-            forgotten = []
-            while len(self._items) > self.limit:
-                forgotten.append(self._items.popitem(last=False)[1][0])
-            return entry, forgotten
+                entry = held[0]
+            else:
+                description = f"{base.id} with {len(wavelengths)} wavelengths (a scene's derived material)"
+                entry = Entry(material_id, spec, description, "scene")
+                self._items[material_id] = (entry, base.id, base.spec)
+                while len(self._items) > self.limit:
+                    forgotten.append(self._items.popitem(last=False)[1][0])
+        if share and self.folder is not None:
+            self._write(material_id, base.id, wavelengths)
+        return entry, forgotten
+
+    # -- records shared through the data folder -----------------------------------------
+    def _record(self, material_id: str) -> Path:
+        return self.folder / (hashlib.sha256(material_id.encode()).hexdigest()[:40] + ".json")
+
+    def read(self, material_id: str) -> tuple[str, list[float]] | None:
+        """(base id, wavelengths) of the shared record of a derived id, if a worker wrote one."""
+        if self.folder is None or not is_derived_id(material_id):
+            return None
+        try:
+            rec = json.loads(self._record(material_id).read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            return None
+        if not isinstance(rec, dict) or rec.get("id") != material_id or not isinstance(rec.get("base"), str):
+            return None
+        w = rec.get("wavelengths")
+        if (not isinstance(w, list) or not 1 <= len(w) <= MAX_SCENE_WAVELENGTHS
+                or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in w)):
+            return None
+        return rec["base"], [float(x) for x in w]
+
+    def _write(self, material_id: str, base_id: str, wavelengths) -> None:
+        """Write the record atomically (a reader sees all of it or none), or refresh its
+        time if it exists; keep at most ``limit`` records. A failure is logged: the derived
+        material still answers on this worker."""
+        path = self._record(material_id)
+        try:
+            if path.exists():
+                os.utime(path)
+                return
+            self.folder.mkdir(mode=0o700, parents=True, exist_ok=True)
+            tmp = self.folder / f".{path.stem}.{os.getpid()}.{threading.get_ident()}.tmp"
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+            with os.fdopen(fd, "w", encoding="utf-8") as f:
+                json.dump({"id": material_id, "base": base_id, "wavelengths": [float(w) for w in wavelengths]}, f)
+            os.replace(tmp, path)
+            self._trim()
+        except OSError as e:
+            log.warning("derived material %s: record not shared with the other workers (%s)", material_id,
+                        e.strerror or e)
+
+    def _trim(self) -> None:
+        now = time.time()
+        records = []
+        with os.scandir(self.folder) as it:
+            for item in it:
+                try:
+                    mtime = item.stat().st_mtime
+                except OSError:
+                    continue
+                if item.name.endswith(".json"):
+                    records.append((mtime, item.path))
+                elif item.name.endswith(".tmp") and now - mtime > _STALE_TMP_S:
+                    Path(item.path).unlink(missing_ok=True)
+        records.sort()
+        for _, path in records[:max(len(records) - self.limit, 0)]:
+            Path(path).unlink(missing_ok=True)
 
     def discard(self, material_id: str) -> Entry | None:
         with self._lock:
