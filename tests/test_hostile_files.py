@@ -8,7 +8,10 @@ OpenEXR binding's own header reader confirms what they declare."""
 
 from __future__ import annotations
 
+import gc
+import json
 import struct
+import weakref
 import zlib
 
 import numpy as np
@@ -17,10 +20,12 @@ import onnx
 import pytest
 from onnx import TensorProto, helper, numpy_helper
 
-from brdf import tabulate
+from brdf import models, tabulate
 from brdf.tabulate import checks, limits
+from brdf.tabulate import specs as tabulate_specs
 from brdf.tabulate.neural import nbrdf, onnx_export, validate
 from brdf.tabulate.tables import exr, merl
+from brdf.tabulate.tables import table as table_module
 from brdf.tabulate.tables.table import HalfAngleTable
 
 # -- EXR ---------------------------------------------------------------------------------
@@ -391,3 +396,54 @@ def test_check_material_file_by_format(tmp_path):
         with pytest.raises(ValueError, match=r"^upload\.bin: ") as e:
             checks.check_material_file(target, fmt, "upload.bin")
         assert str(tmp_path) not in str(e.value)
+
+
+# -- what the tabulate layer keeps in memory ------------------------------------------------
+
+
+def test_the_tabulate_layer_keeps_no_bake_nobody_holds():
+    """A baked spec's tables share one bake while held; none is kept once they are gone (the
+    service's memory cache, which counts what it holds, is then the only holder)."""
+    spec = {"model": "table", "source": {"model": "lambert", "albedo": 0.25}, "shape": [8, 8, 16]}
+    a = models.from_spec(spec)
+    b = models.from_spec({**spec, "interpolation": "nearest"})
+    assert a.values is b.values
+    values = weakref.ref(a.values)
+    del a, b
+    gc.collect()
+    assert values() is None
+    assert all(json.loads(k)["source"]["albedo"] != 0.25 for k in list(tabulate_specs._bakes.keys()))
+    c = models.from_spec(spec)
+    assert models.from_spec(spec).values is c.values  # baked again, shared again
+
+
+def test_grid_arrays_are_cached_within_their_byte_bound():
+    for n in range(4, 60, 4):
+        table_module.corner_weights((n, n, 2 * n))
+        table_module.above_horizon((n, n, 2 * n))
+    big = (256, 64, 160)  # 21 MB of weights, more than half the bound: computed, not kept
+    w = table_module.corner_weights(big)
+    assert w.shape == big and np.allclose(w.max(), 1.0, atol=0.05)
+    kept = table_module._grid_arrays
+    assert sum(a.nbytes for a in kept.values()) <= table_module.GRID_CACHE_BYTES
+    assert not any(k[1] == big for k in kept)
+    w = table_module.corner_weights((90, 90, 180))
+    assert table_module.corner_weights((90, 90, 180)) is w  # the common grid is kept
+
+
+@pytest.mark.parametrize("shape, ok", [
+    ([90.0, 90, 180], (90, 90, 180)), ((np.int64(8), 8, 16), (8, 8, 16)), ([float("inf"), 1, 1], None),
+    ([float("nan"), 1, 1], None), ([1.5, 2, 2], None), ([True, 2, 2], None), (["8", 8, 8], None),
+    ([8, 8], None), ([8, -1, 8], None), ([1 << 13, 1 << 13, 1 << 13], None),
+])
+def test_bake_shapes_are_integers_before_the_bin_cap(shape, ok):
+    """The table layer's shape check converts integral numbers and refuses the rest (a spec's
+    shape, checked as a list of integers first, never reaches it as floats)."""
+    if ok is not None:
+        assert table_module.check_shape(shape) == ok
+    else:
+        with pytest.raises(ValueError, match="shape"):
+            table_module.check_shape(shape)
+    if isinstance(shape, list) and any(isinstance(v, float) for v in shape):
+        with pytest.raises(ValueError, match=r"table\.shape\[0\]: expected an integer"):
+            models.from_spec({"model": "table", "source": {"model": "lambert"}, "shape": shape})

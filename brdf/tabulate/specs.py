@@ -2,15 +2,19 @@
 
 ``{"model": "table", "path": "x.exr" | "x.binary", "interpolation": "linear"}`` loads a
 file; ``{"model": "table", "source": SPEC, "shape": [90, 90, 180], "theta_h": "sqrt",
-"interpolation": "linear"}`` bakes a spec. Bakes are cached in memory (the few most
-recent, keyed by the canonical JSON of source, shape and mapping); cached tables share
-their read-only values.
+"interpolation": "linear"}`` bakes a spec. A bake is shared while something holds it:
+the tables made from one (any interpolation or weighting) share its read-only values and
+keep it alive, and the same source, shape and mapping (keyed by their canonical JSON) gets
+it again instead of a new bake. The bakes are held only weakly here: once no table made from
+a bake is held (by a caller, or the service's memory cache, which counts them against its
+budget), it is freed, so this layer keeps no memory of its own outside its callers' budgets.
 """
 
 from __future__ import annotations
 
 import json
-from collections import OrderedDict
+import threading
+import weakref
 
 from brdf import models
 from brdf.models.params import Param, check_spec
@@ -20,8 +24,9 @@ from .neural import nbrdf, onnx_model as neural
 from .tables.table import (INTERPOLATIONS, MAPPINGS, MAX_BINS, MERL_SHAPE, WEIGHTINGS, HalfAngleTable,
                            check_shape)
 
-CACHE_SIZE = 4
-_cache: "OrderedDict[str, HalfAngleTable]" = OrderedDict()
+#: bakes by the canonical JSON of their source, shape and mapping, while a table made from them lives
+_bakes: "weakref.WeakValueDictionary[str, HalfAngleTable]" = weakref.WeakValueDictionary()
+_bakes_lock = threading.Lock()
 
 #: the parameters of a "table" spec (``path``, or ``source`` with the grid of its bake)
 TABLE_PARAMS = (
@@ -59,15 +64,14 @@ def table_from_spec(spec: dict) -> HalfAngleTable:
     theta_h = values["theta_h"]
     source = models.registry.parse_spec(values["source"])
     key = json.dumps({"source": source, "shape": shape, "theta_h": theta_h}, sort_keys=True)
-    table = _cache.get(key)
+    with _bakes_lock:
+        table = _bakes.get(key)
     if table is None:
         table = bake(source, shape=shape, theta_h=theta_h)
-        _cache[key] = table
-        while len(_cache) > CACHE_SIZE:
-            _cache.popitem(last=False)
-    else:
-        _cache.move_to_end(key)
+        with _bakes_lock:
+            table = _bakes.setdefault(key, table)  # another thread's bake of the same, if first
     out = table.with_interpolation(interpolation, weighting)
+    out.baked_from = table  # keeps the bake (shared values) alive, and findable, while ``out`` lives
     out.spec = {"model": "table", "source": source, "shape": list(shape), "theta_h": theta_h,
                 "interpolation": interpolation}
     if weighting != "cos":

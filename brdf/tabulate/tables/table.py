@@ -54,10 +54,12 @@ tables may reflect more than they receive (``energy_conserving`` is False).
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import os
-from functools import lru_cache
+import threading
+from collections import OrderedDict
 
 import numpy as np
 
@@ -79,7 +81,7 @@ def check_shape(shape, label: str = "shape") -> tuple[int, int, int]:
     try:
         dims = tuple(int(x) for x in shape)
         ok = len(dims) == 3 and all(int(x) == x and not isinstance(x, bool) for x in shape)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):  # OverflowError: an infinite float
         ok = False
     if not ok:
         raise ValueError(f"{label}: expected three positive integers [n_theta_h, n_theta_d, n_phi_d], got {shape!r}")
@@ -112,7 +114,38 @@ def centre_directions(shape, theta_h: str = "sqrt"):
     return wi, wo
 
 
-@lru_cache(maxsize=8)
+#: bytes of grid arrays (masks, bin weights) kept for the next table of the same grid, in
+#: all: a 90 x 90 x 180 grid's weights take 11.7 MB; an array larger than half of it is
+#: computed each time (a table's own lookup array dwarfs it) and not kept
+GRID_CACHE_BYTES = 32 << 20
+_grid_arrays: "OrderedDict[tuple, np.ndarray]" = OrderedDict()
+_grid_lock = threading.Lock()
+
+
+def _grid_cached(fn):
+    """Cache ``fn``'s read-only array by its (hashable) arguments, least recently used first
+    out, within :data:`GRID_CACHE_BYTES` together with every other function cached so."""
+
+    @functools.wraps(fn)
+    def cached(*args):
+        key = (fn.__name__,) + args
+        with _grid_lock:
+            hit = _grid_arrays.get(key)
+            if hit is not None:
+                _grid_arrays.move_to_end(key)
+                return hit
+        value = fn(*args)
+        if value.nbytes <= GRID_CACHE_BYTES // 2:
+            with _grid_lock:
+                _grid_arrays[key] = value
+                while sum(a.nbytes for a in _grid_arrays.values()) > GRID_CACHE_BYTES:
+                    _grid_arrays.popitem(last=False)
+        return value
+
+    return cached
+
+
+@_grid_cached
 def _above_horizon(shape, theta_h):
     wi, wo = centre_directions(shape, theta_h)
     mask = (wi[:, 2] > 0) & (wo[:, 2] > 0)
@@ -129,7 +162,7 @@ def above_horizon(shape, theta_h: str = "sqrt") -> np.ndarray:
 WEIGHTINGS = ("cos", "none")
 
 
-@lru_cache(maxsize=8)
+@_grid_cached
 def _corner_weights(shape, theta_h, weighting):
     if weighting not in WEIGHTINGS:
         raise ValueError(f"table weighting: {weighting!r} is not one of {list(WEIGHTINGS)}")
