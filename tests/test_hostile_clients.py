@@ -630,8 +630,9 @@ def test_bad_ids_cannot_be_created(data_dir, port, material_id):
 
 
 def test_a_material_recreated_under_its_id_is_the_new_one_on_every_connection(port):
-    """Created (albedo 0.2), read on 12 new connections (either worker), deleted, created
-    again (albedo 0.4): the 12 connections after all answer the new one."""
+    """Created (albedo 0.2), read on 12 new connections (either worker), deleted (and no
+    longer listed, the listing still answered), created again (albedo 0.4): the 12
+    connections after all answer the new one."""
     def create(albedo):
         doc = {"id": "again", "spec": {"model": "lambert", "albedo": albedo}}
         r = exchange(port, request("POST", "/v1/materials", json.dumps(doc).encode(), JSON, AUTH))
@@ -645,6 +646,11 @@ def test_a_material_recreated_under_its_id_is_the_new_one_on_every_connection(po
             np.testing.assert_allclose(r.floats(), 0.2 / np.pi, rtol=RTOL)
         r = exchange(port, request("DELETE", "/v1/materials/again", headers=AUTH))
         assert r.status == 204, r
+        for _ in range(12):  # the workers that held it list the others, without it
+            listed = exchange(port, request("GET", "/v1/materials"))
+            assert listed.status == 200, listed
+            ids = {m["id"] for m in listed.json()}
+            assert "again" not in ids and {"white", "gold"} <= ids, ids
         create(0.4)
         for _ in range(12):
             r = exchange(port, query("again", "eval", body))
