@@ -415,7 +415,8 @@ def test_https_with_a_certificate_from_the_environment(tmp_path, rng, monkeypatc
     (shaped("HTTP/1.1 200 OK\r\nX-Count: 2\r\nX-Channels: 1\r\nContent-Length: -1\r\n", OK_BODY),
      "malformed Content-Length"),  # http.client would read it as no length: up to the close
     (shaped("HTTP/1.1 200 OK\r\nX-Count: 2\r\nX-Channels: 1\r\nTransfer-Encoding: chunked\r\n"
-            "Transfer-Encoding: chunked\r\n", b"8\r\n" + OK_BODY + b"\r\n0\r\n\r\n"), "transfer coding other than chunked"),
+            "Transfer-Encoding: chunked\r\n", b"8\r\n" + OK_BODY + b"\r\n0\r\n\r\n"),
+     "transfer coding other than chunked"),
     (shaped("HTTP/1.1 200 OK\r\nX-Count: 2\r\nX-Channels: 1\r\nX-Channels: 1\r\nContent-Length: 8\r\n", OK_BODY),
      "x-channels: expected one decimal number"),
     (shaped("HTTP/1.1 200 OK\r\nX-Count: +2\r\nX-Channels: 1\r\nContent-Length: 8\r\n", OK_BODY),

@@ -331,20 +331,33 @@ def test_a_truncated_body_is_never_answered_200(port, chunks):
 # -- connections that send nothing, too much, or never read -------------------------------
 
 
-def test_connections_that_send_nothing_leave_new_ones_answered_and_are_closed(port):
-    """100 connections that send nothing and 20 that stop in the middle of a head: a new
-    connection is answered meanwhile; the server closes each of them (issue 18: a head not
-    complete within 10 s closes the connection)."""
+def _idle_and_partial(port):
+    """100 connections that send nothing and 20 that stop in the middle of a head."""
     idle = [Conn(port, WAIT_S) for _ in range(100)]
     partial = [Conn(port, WAIT_S) for _ in range(20)]
+    for c in partial:
+        c.send(b"GET /healthz HTTP/1.1\r\nHost: 127.0.0.1\r\nX-Slow: ")
+    return idle + partial
+
+
+def test_connections_that_send_nothing_leave_new_ones_answered(port):
+    conns = _idle_and_partial(port)
     try:
-        for c in partial:
-            c.send(b"GET /healthz HTTP/1.1\r\nHost: 127.0.0.1\r\nX-Slow: ")
-        check_service(port)
-        for c in idle + partial:
+        for _ in range(10):
+            check_service(port)
+    finally:
+        for c in conns:
+            c.close()
+
+
+def test_connections_that_send_nothing_are_closed(port):
+    """Issue 18: a head not complete within 10 s (a setting) closes the connection."""
+    conns = _idle_and_partial(port)
+    try:
+        for c in conns:
             ended(c)
     finally:
-        for c in idle + partial:
+        for c in conns:
             c.close()
 
 
