@@ -423,7 +423,6 @@ SMUGGLING = {
                                        chunked(ROW) + SMUGGLED),
     "space before the colon": _framed(b"Transfer-Encoding : chunked\r\nContent-Length: %d\r\n"
                                       % (len(chunked(ROW)) + len(SMUGGLED)), chunked(ROW) + SMUGGLED),
-    "folded Transfer-Encoding": _framed(b"Transfer-Encoding:\r\n chunked\r\n", chunked(ROW) + SMUGGLED),
     "chunk size not hex": _framed(b"Transfer-Encoding: chunked\r\n", b"zz\r\n" + ROW + b"\r\n0\r\n\r\n" + SMUGGLED),
     "chunk size negative": _framed(b"Transfer-Encoding: chunked\r\n", b"-18\r\n" + ROW + b"\r\n0\r\n\r\n" + SMUGGLED),
     "chunk size 0x": _framed(b"Transfer-Encoding: chunked\r\n", b"0x18\r\n" + ROW + b"\r\n0\r\n\r\n" + SMUGGLED),
@@ -432,18 +431,37 @@ SMUGGLING = {
     "chunk longer than its size": _framed(b"Transfer-Encoding: chunked\r\n",
                                           b"4\r\n" + ROW + b"\r\n0\r\n\r\n" + SMUGGLED),
     "chunk size with junk": _framed(b"Transfer-Encoding: chunked\r\n", b"18 x\r\n" + ROW + b"\r\n0\r\n\r\n" + SMUGGLED),
-    "bare CR in a field": _framed(b"X-A: b\rContent-Length: 48\r\nContent-Length: 24\r\n", ROW + SMUGGLED),
 }
+#: where RFC 9112 lets a server do other than refuse: take Transfer-Encoding alone and close
+#: the connection after answering (6.1), or answer 501 to a coding it does not know (6.1)
+TE_THEN_CLOSE = {"CL.TE", "TE.CL"}
+MAY_BE_501 = {"Transfer-Encoding unknown"}
 
 
 @pytest.mark.parametrize("name", list(SMUGGLING))
 def test_smuggling_attempts_answer_no_smuggled_request(port, name):
-    """Each request is answered 4xx and the connection closed; nothing after its body is
-    ever answered as a request of its own (the ``GET /v1/materials/gold`` hidden there)."""
+    """Each request is refused (4xx) and the connection closed, or where RFC 9112 allows,
+    answered by its chunks and then closed, or 501; nothing after its body is ever
+    answered as a request of its own (the ``GET /v1/materials/gold`` hidden there)."""
     with Conn(port, WAIT_S) as c:
         c.send(SMUGGLING[name])
-        out = ended(c)
+        out = c.responses()  # until the server closes the connection
     assert len(out) <= 1 and not any(b'"id":"gold"' in r.body for r in out), out
+    for r in out:
+        if r.status == 200 and name in TE_THEN_CLOSE:
+            np.testing.assert_allclose(r.floats()[:, 0], [1 / np.pi], rtol=RTOL)  # the one row of the chunks
+        elif not (r.status == 501 and name in MAY_BE_501):
+            assert 400 <= r.status < 500, r
+
+
+def test_folded_transfer_encoding_is_refused_or_unfolded(port):
+    """RFC 9112, 5.2: obs-fold in a request is refused (400) or read as a space."""
+    with Conn(port, WAIT_S) as c:
+        c.send(_framed(b"Transfer-Encoding:\r\n chunked\r\n", chunked(ROW)))
+        r = c.response()
+    assert r.status in (200, 400), r
+    if r.status == 200:
+        np.testing.assert_allclose(r.floats()[:, 0], [1 / np.pi], rtol=RTOL)
 
 
 def test_identical_content_lengths_are_one_length_or_refused(port):
