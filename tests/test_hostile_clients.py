@@ -657,6 +657,31 @@ def test_bad_ids_cannot_be_created(data_dir, port, material_id):
     assert not any(p.name.startswith(".") for p in data_dir.parent.iterdir()), list(data_dir.parent.iterdir())
 
 
+def test_description_limits_are_the_same_for_json_and_multipart(port, tmp_path):
+    """Issue 18: 2,000 characters are taken both ways, 2,001 refused both ways."""
+    from brdf.tabulate.tables.table import HalfAngleTable
+
+    HalfAngleTable(np.full((6, 5, 8, 3), 0.25)).save(tmp_path / "t.exr")
+    exr = (tmp_path / "t.exr").read_bytes()
+
+    def json_create(text):
+        doc = {"id": "described", "spec": {"model": "lambert", "albedo": 0.3}, "description": text}
+        return exchange(port, request("POST", "/v1/materials", json.dumps(doc).encode(), JSON, AUTH))
+
+    def multipart_create(text):
+        body, content_type = multipart({"id": "described", "description": text, "file": ("t.exr", exr)})
+        return exchange(port, request("POST", "/v1/materials", body, content_type, AUTH))
+
+    for create in (json_create, multipart_create):
+        r = create("d" * 2001)
+        assert r.status == 422, (create.__name__, r)
+        detail(r)
+        r = create("d" * 2000)
+        assert r.status == 201, (create.__name__, r)
+        r = exchange(port, request("DELETE", "/v1/materials/described", headers=AUTH))
+        assert r.status == 204, r
+
+
 # -- coherent across workers ----------------------------------------------------------------
 
 
