@@ -212,8 +212,8 @@ def test_a_json_sample_of_the_row_cap_is_answered(port):
     doc = r.json()
     wi, pdf = np.array(doc["wi"]), np.array(doc["pdf"])
     assert wi.shape == (MAX_JSON_ROWS, 3) and np.all(wi[:, 2] > 0)
-    np.testing.assert_allclose(pdf, wi[:, 2] / np.pi, rtol=1e-5)  # cosine-weighted sampling
-    np.testing.assert_allclose(doc["weight"], ALBEDO, rtol=1e-5)
+    np.testing.assert_allclose(pdf, wi[:, 2] / np.linalg.norm(wi, axis=1) / np.pi, rtol=1e-9)  # cosine-weighted
+    np.testing.assert_allclose(doc["weight"], ALBEDO, rtol=1e-9)
 
 
 # -- bodies: slow, stalled, huge, over the limit ----------------------------------------------
