@@ -19,6 +19,7 @@ from fastapi import FastAPI
 
 from . import errors, tuning, uploads
 from .catalog import Catalog, CatalogFileError, read_document
+from .deps import BodyBudget, BodyGuard
 from .metrics import Metrics, MetricsMiddleware
 from .routers import health, materials, models, queries, scenes, tables
 from .routers.scenes import scene_wavelengths
@@ -92,7 +93,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.startup_error = None
     app.state.scene_report = None
     app.state.data_dir = _DataDir(settings)
+    # bounds per worker: request-body bytes in flight and their stalls, queries waiting for a thread
+    app.state.body_budget = BodyBudget(int(settings.body_budget_mb * 2**20))
+    app.state.query_queue = queries.QueryQueue(settings.max_queued)
     errors.install(app)
+    app.add_middleware(BodyGuard, budget=app.state.body_budget, timeout_s=settings.body_timeout_s)
     app.add_middleware(MetricsMiddleware, metrics=app.state.metrics)
     for module in (health, models, materials, queries, tables, scenes):
         app.include_router(module.router)
@@ -107,8 +112,7 @@ def _ready(app: FastAPI) -> None:
 
 def _prepare_startup_scene(app: FastAPI, scene: SceneRequest) -> None:
     try:
-        report = app.state.catalog.prepare_scene(scene.materials, scene.needs, scene_wavelengths(scene),
-                                                 in_place=True)  # operator config: sets the materials' channels
+        report = app.state.catalog.prepare_scene(scene.materials, scene.needs, scene_wavelengths(scene))
         app.state.scene_report = report
         log.info("scene prepared: %d materials in %.2f s", len(report["materials"]), report["seconds"])
         _ready(app)

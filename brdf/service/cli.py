@@ -4,6 +4,9 @@
 override the ``BRDF_*`` environment (see :mod:`brdf.service.settings`); the settings are passed
 to every worker process through that environment.
 
+Each worker runs with uvicorn's ``limit_concurrency`` (``BRDF_MAX_CONNECTIONS``; 503 beyond)
+and a keep-alive timeout of :data:`KEEP_ALIVE_S` (see :func:`uvicorn_limits`).
+
 ``--workers N`` is uvicorn's documented multi-worker mode: uvicorn binds the socket once,
 starts N worker processes that accept from it, and restarts a worker that dies. Which worker
 takes a new connection is the kernel's choice (whichever wakes first), so a client with a few
@@ -27,6 +30,21 @@ from brdf.tabulate import cli as table_cli
 #: compiling a large kernel holds the GIL for seconds on a busy machine, and uvicorn's
 #: default of 5 s restarted workers that were preparing their start-up scene
 WORKER_HEALTHCHECK_S = 60
+#: seconds an idle keep-alive connection stays open after its last answer (uvicorn's
+#: ``timeout_keep_alive``): long enough for a client's next request in a batch loop, short
+#: enough that idle clients do not hold connection slots
+KEEP_ALIVE_S = 5
+
+
+def uvicorn_limits(settings) -> dict:
+    """uvicorn's documented per-worker limits for ``settings``.
+
+    ``limit_concurrency``: uvicorn answers 503 to a request that finds this many connections
+    open (its own included) or requests running in its worker; one more than
+    ``BRDF_MAX_CONNECTIONS``, so that that many connections are served at once. uvicorn counts
+    every open connection, also one that has sent nothing yet.
+    """
+    return {"limit_concurrency": settings.max_connections + 1, "timeout_keep_alive": KEEP_ALIVE_S}
 
 
 def _serve(args) -> int:
@@ -65,6 +83,7 @@ def _run(overrides: dict) -> int:
         # uvicorn's own worker processes share its listening socket (see the module docstring)
         uvicorn.run("brdf.service.app:create_app", factory=True, host=settings.host, port=settings.port,
                     workers=settings.workers, timeout_worker_healthcheck=WORKER_HEALTHCHECK_S,
+                    **uvicorn_limits(settings),
                     log_level=settings.log_level, access_log=False, log_config=log_config(settings.log_level))
     finally:
         if scratch is not None:

@@ -4,6 +4,10 @@
 * malformed binary bodies and JSON syntax -> 400; batches or bodies over a limit -> 413;
 * a Content-Type that is neither JSON nor binary rows -> 415;
 * a client gone before its whole body arrived -> 400 (nobody reads it; nothing is logged);
+* a body that sends nothing for ``BRDF_BODY_TIMEOUT_S`` (or is trickled) -> 408 and the
+  connection closed; a worker out of its body budget, or with its query queue full -> 503
+  with ``Retry-After`` (``HTTPException`` raised by :mod:`brdf.service.deps` and the query
+  routes, answered by FastAPI's own handler, headers included);
 * unknown material -> 404; an id already taken, or deleting a catalog material -> 409;
 * anything else -> 500 with a generic message (the traceback goes to the log only).
 """
