@@ -112,7 +112,8 @@ def _ready(app: FastAPI) -> None:
 
 def _prepare_startup_scene(app: FastAPI, scene: SceneRequest) -> None:
     try:
-        report = app.state.catalog.prepare_scene(scene.materials, scene.needs, scene_wavelengths(scene))
+        report = app.state.catalog.prepare_scene(scene.materials, scene.needs, scene_wavelengths(scene),
+                                                 in_place=True)  # operator config: sets the materials' channels
         app.state.scene_report = report
         log.info("scene prepared: %d materials in %.2f s", len(report["materials"]), report["seconds"])
         _ready(app)

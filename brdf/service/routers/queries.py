@@ -100,7 +100,7 @@ class _Call:
         body = await read_body(self.request, *query.body_limit(kind, settings))
 
         def work():
-            return query.answer(op, catalog.brdf(self.material_id), kind, body, settings.max_batch, cosine)
+            return query.answer(op, catalog.brdf(self.material_id), kind, body, settings, cosine)
 
         done = await self.request.app.state.query_queue.run(work)
         self.metrics.add_queries(op, done.rows)
