@@ -19,6 +19,7 @@ from fastapi import FastAPI
 
 from . import errors, tuning, uploads
 from .catalog import Catalog, CatalogFileError, read_document
+from .catalog.store import private_folder
 from .deps import BodyBudget, BodyGuard
 from .metrics import Metrics, MetricsMiddleware
 from .routers import health, materials, models, queries, scenes, tables
@@ -74,6 +75,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         # the pool run_in_threadpool draws from: bounded, so memory stays bounded under load
         anyio.to_thread.current_default_thread_limiter().total_tokens = settings.threads
         tuning.keep_freed_memory()  # per-request arrays reuse their pages (service.tuning)
+        store = app.state.catalog.store
+        if store is not None:  # the first process of a server start sweeps what a killed one left
+            store.attach(uploads=app.state.data_dir.uploads())
         if scene is None:
             _ready(app)
         else:
@@ -82,6 +86,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         try:
             yield
         finally:
+            if store is not None:
+                store.detach()
             app.state.data_dir.remove_scratch()
 
     app = FastAPI(title="BRDF service", version="1", description=DESCRIPTION, lifespan=lifespan)
@@ -123,8 +129,10 @@ def _prepare_startup_scene(app: FastAPI, scene: SceneRequest) -> None:
 
 
 class _DataDir:
-    """The folder for uploads: ``BRDF_DATA_DIR``, or a scratch folder made on first use
-    and removed at shutdown."""
+    """The data folder: ``BRDF_DATA_DIR``, or a scratch folder made on first use and removed
+    at shutdown. It holds ``materials`` (the :mod:`store <brdf.service.catalog.store>`) and
+    ``files`` (uploads); the folders the service makes are its user's only (0700), so other
+    users of the host can neither read uploads nor plant files the service would adopt."""
 
     def __init__(self, settings: Settings):
         self.configured = Path(settings.data_dir) if settings.data_dir else None
@@ -132,12 +140,23 @@ class _DataDir:
         self._lock = threading.Lock()
 
     def __call__(self) -> Path:
-        if self.configured is not None:
-            return self.configured
+        """The data folder, with its ``files`` folder for uploads, made private if new."""
         with self._lock:
-            if self.scratch is None:
-                self.scratch = uploads.default_data_dir()
-            return self.scratch
+            if self.configured is not None:
+                root = self.configured
+                if not root.exists():
+                    private_folder(root)
+            else:
+                if self.scratch is None:
+                    self.scratch = uploads.default_data_dir()
+                root = self.scratch
+            private_folder(root / "files")
+            return root
+
+    def uploads(self) -> Path | None:
+        """The uploads folder of ``BRDF_DATA_DIR`` (``None`` without one: a scratch folder
+        is new at each start)."""
+        return None if self.configured is None else self.configured / "files"
 
     def remove_scratch(self) -> None:
         if self.scratch is not None:

@@ -6,11 +6,12 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from .catalog import ID_PATTERN
+from .catalog import DESCRIPTION_MAX_LENGTH, ID_MAX_LENGTH, ID_PATTERN
 from .catalog.scenes import MAX_SCENE_WAVELENGTHS
 
 Vec3 = Annotated[list[float], Field(min_length=3, max_length=3, description="x, y, z")]
-MaterialId = Annotated[str, Field(pattern=ID_PATTERN, description="[A-Za-z0-9._-]{1,64}")]
+MaterialId = Annotated[str, Field(pattern=ID_PATTERN, min_length=1, max_length=ID_MAX_LENGTH,
+                                  description=f"1 to {ID_MAX_LENGTH} of A-Z a-z 0-9 . _ -, not only dots")]
 Operation = Literal["eval", "sample", "pdf"]
 Wavelength = Annotated[float, Field(ge=360.0, le=830.0, description="nm")]
 
@@ -69,7 +70,7 @@ class SampleResponse(BaseModel):
 class MaterialCreate(_Strict):
     id: MaterialId
     spec: dict[str, Any] = Field(description='a model spec, {"model": NAME, ...parameters}')
-    description: str = Field("", max_length=2000)
+    description: str = Field("", max_length=DESCRIPTION_MAX_LENGTH)
 
 
 class MaterialSummary(BaseModel):

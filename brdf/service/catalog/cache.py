@@ -85,9 +85,11 @@ class MemoryCache:
             self._evict(keep=entry.id)
 
     def drop(self, entry: Entry) -> None:
-        """Unload an entry (deleted, or about to be rebuilt)."""
+        """Unload an entry (deleted, or about to be rebuilt); another entry held under its
+        id (a newer generation) stays."""
         with self._lock:
-            self._held.pop(entry.id, None)
+            if self._held.get(entry.id) is entry:
+                del self._held[entry.id]
             entry.unload()
             self._changed(0)
 

@@ -22,7 +22,13 @@ import numpy as np
 
 from .. import compute
 
-ID_PATTERN = r"^[A-Za-z0-9._-]{1,64}$"
+#: a material id: 1 to :data:`ID_MAX_LENGTH` of ``A-Z a-z 0-9 . _ -``, not only dots (``.``
+#: and ``..`` read as folders in a URL path); a pattern without look-arounds, so that
+#: pydantic's regex engine and JSON Schema read it as Python's ``re.fullmatch`` does
+ID_PATTERN = r"^[A-Za-z0-9._-]*[A-Za-z0-9_-][A-Za-z0-9._-]*$"
+ID_MAX_LENGTH = 64
+#: characters of a material's description, however it is created (JSON or multipart)
+DESCRIPTION_MAX_LENGTH = 2000
 _ID_RE = re.compile(ID_PATTERN)
 #: origins of materials created over the API (shared through the store, deletable)
 WRITTEN = ("api", "upload")
@@ -52,9 +58,23 @@ class CatalogFileError(ValueError):
 
 
 def check_id(material_id) -> str:
-    if not isinstance(material_id, str) or not _ID_RE.match(material_id):
-        raise ValueError(f"id: {material_id!r} does not match {ID_PATTERN}")
+    """``material_id`` if the whole string is a valid id (a trailing newline is not), else
+    ``ValueError`` naming the rule."""
+    if (not isinstance(material_id, str) or not 1 <= len(material_id) <= ID_MAX_LENGTH
+            or not _ID_RE.fullmatch(material_id)):
+        shown = material_id[:ID_MAX_LENGTH + 1] if isinstance(material_id, str) else material_id
+        raise ValueError(f"id: {shown!r} is not 1 to {ID_MAX_LENGTH} of A-Z a-z 0-9 . _ - (not only dots)")
     return material_id
+
+
+def check_description(description) -> str:
+    """``description`` if it is a string of at most :data:`DESCRIPTION_MAX_LENGTH`
+    characters, else ``ValueError``."""
+    if not isinstance(description, str):
+        raise ValueError("description: expected text")
+    if len(description) > DESCRIPTION_MAX_LENGTH:
+        raise ValueError(f"description: {len(description)} characters, more than {DESCRIPTION_MAX_LENGTH}")
+    return description
 
 
 def check_request_spec(spec, where: str = "spec") -> None:
@@ -92,6 +112,12 @@ class Entry:
     origin: str = "builtin"
     #: files owned by this material (uploads), deleted with it
     files: tuple[Path, ...] = ()
+    #: of an uploaded material, what answers show instead of its file's path:
+    #: ``{"name", "format", "bytes", "channels"}`` (:mod:`brdf.service.uploads`)
+    upload: dict | None = None
+    #: of a material created over the API: new at each creation, stored in its record, so
+    #: that a worker holding an older material of the same id knows it is gone ("" otherwise)
+    generation: str = ""
     #: the spec actually built (differs from ``spec`` when a scene asked for wavelengths)
     active_spec: dict | None = None
     brdf: object | None = None

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import threading
 import time
+import uuid
 from pathlib import Path
 
 import numpy as np
@@ -21,7 +22,7 @@ from brdf import models
 from . import scenes
 from .cache import MemoryCache
 from .entries import (WRITTEN, Conflict, Entry, MaterialExists, MaterialNotFound, MaterialReadOnly, builtin_entries,
-                      check_id, check_request_spec, parse_entries, read_document)
+                      check_description, check_id, check_request_spec, parse_entries, read_document)
 from .store import SharedStore
 
 #: outgoing polar angles (degrees) at which a material's statistics report its albedo
@@ -74,13 +75,19 @@ class Catalog:
         return True
 
     def entry(self, material_id: str) -> Entry:
+        """The material of that id (``MaterialNotFound`` if none). With a store, a material
+        created over the API is checked against its record on every lookup: one that
+        another worker deleted is forgotten, one it deleted and re-created (another
+        generation) is replaced by the new one."""
         entry = self._entries.get(material_id)
-        if self.store is not None:
-            if entry is not None and entry.origin in WRITTEN and not self.store.exists(material_id):
-                self._forget(entry)  # deleted by another worker
+        if self.store is not None and (entry is None or entry.origin in WRITTEN):
+            generation = self.store.generation(material_id)
+            if generation is None:
+                if entry is not None:
+                    self._forget(entry)  # deleted by another worker
                 entry = None
-            if entry is None:
-                entry = self._adopt(self.store.read(material_id))
+            elif entry is None or entry.generation != generation:
+                entry = self._adopt(self.store.read(material_id))  # created, or re-created, elsewhere
         if entry is None:
             entry = self._derived_entry(material_id)
         if entry is None:
@@ -97,20 +104,33 @@ class Catalog:
             return [e.summary() for e in self._entries.values()]
 
     def _adopt(self, found: Entry | None) -> Entry | None:
-        """The entry of a record read from the store (the one held already, if any)."""
+        """The entry of a record read from the store: the one held already if it is of the
+        same generation (or a catalog material, which the store cannot replace), else
+        ``found``, replacing (and unloading) an older generation."""
         if found is None:
             return None
         with self._lock:
-            return self._entries.setdefault(found.id, found)
+            held = self._entries.get(found.id)
+            if held is not None and (held.origin not in WRITTEN or held.generation == found.generation):
+                return held
+            if held is not None:
+                self.cache.drop(held)
+            self._entries[found.id] = found
+            return found
 
     def _forget(self, entry: Entry) -> None:
+        """Drop ``entry`` (deleted) and what it built; a newer entry of its id is kept."""
         with self._lock:
+            if self._entries.get(entry.id) is entry:
+                del self._entries[entry.id]
             self.cache.drop(entry)
-            self._entries.pop(entry.id, None)
 
     # -- building -------------------------------------------------------------------
     def brdf(self, material_id: str):
-        """The built BRDF of a material, building it on first use (blocking)."""
+        """The built BRDF of a material, building it on first use (blocking).
+
+        A material deleted or replaced while it was being built still answers the request
+        that built it (which overlapped the delete), and is unloaded at once after."""
         entry = self.entry(material_id)
         brdf = entry.brdf
         if brdf is None:
@@ -118,6 +138,8 @@ class Catalog:
                 if entry.brdf is None:
                     self._build(entry)
                 brdf = entry.brdf
+            if self._entries.get(material_id) is not entry and entry.origin in WRITTEN:
+                self._forget(entry)
         self.cache.touch(material_id)
         return brdf
 
@@ -226,25 +248,37 @@ class Catalog:
 
     # -- writes ---------------------------------------------------------------------
     def add(self, material_id: str, spec: dict, description: str = "", origin: str = "api",
-            files=()) -> Entry:
+            files=(), upload: dict | None = None) -> Entry:
         """Add a material after checking that its spec builds (raises ``ValueError``)."""
         check_id(material_id)
         if scenes.is_derived_id(material_id):
             raise ValueError(f"id: {material_id!r} has the form reserved for scenes' derived materials "
                              "(<id>.nm<C>-<hash>)")
+        check_description(description)
         models.registry.parse_spec(spec)
         if origin == "api":
             check_request_spec(spec)
         if material_id in self:
             raise MaterialExists(f"material {material_id!r} exists already")
-        entry = Entry(material_id, spec, description, origin, tuple(files))
+        entry = Entry(material_id, spec, description, origin, tuple(files), generation=uuid.uuid4().hex,
+                      upload=upload)
         with entry.lock:
             self._build(entry, hold=False)
+        exists = MaterialExists(f"material {material_id!r} exists already")
         with self._lock:
-            if material_id in self._entries:
-                raise MaterialExists(f"material {material_id!r} exists already")
-            if self.store is not None:
-                self.store.create(entry)
+            held = self._entries.get(material_id)
+            # with a store, a created material held here is checked against its record below
+            if held is not None and (self.store is None or held.origin not in WRITTEN):
+                raise exists
+            if self.store is None:
+                self._entries[material_id] = entry
+                self.cache.hold(entry)
+                return entry
+        self.store.create(entry)  # MaterialExists if another worker or thread created it first
+        with self._lock:
+            held = self._entries.get(material_id)
+            if held is not None and held is not entry:
+                self.cache.drop(held)  # an older generation, or this one adopted meanwhile
             self._entries[material_id] = entry
             self.cache.hold(entry)
         return entry
@@ -256,8 +290,15 @@ class Catalog:
             raise MaterialReadOnly(f"material {material_id!r} comes from the catalog and cannot be deleted; "
                                    "change the catalog file instead")
         if self.store is not None:
-            self.store.delete(material_id)
-        self._forget(entry)
+            try:  # exactly the generation looked up: not one another worker made meanwhile
+                self.store.delete(material_id, entry.generation)
+            finally:
+                self._forget(entry)
+            return
+        with self._lock:
+            if self._entries.get(material_id) is not entry:
+                raise MaterialNotFound(material_id)  # another thread deleted it first
+            self._forget(entry)
         for path in entry.files:
             Path(path).unlink(missing_ok=True)
 

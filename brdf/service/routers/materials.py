@@ -10,7 +10,7 @@ from starlette.datastructures import UploadFile
 from starlette.requests import Request as StarletteRequest
 
 from .. import uploads
-from ..catalog import ID_PATTERN, Catalog, check_id
+from ..catalog import DESCRIPTION_MAX_LENGTH, ID_MAX_LENGTH, ID_PATTERN, Catalog, check_description, check_id
 from ..deps import get_catalog, get_settings, media_type, read_body, require_writer
 from ..schemas import MaterialCreate, MaterialDetail, MaterialSummary
 from ..settings import Settings
@@ -18,14 +18,16 @@ from ._docs import AUTH, BAD_INPUT, MEDIA, NOT_FOUND, TOO_LARGE
 
 router = APIRouter(prefix="/v1/materials", tags=["materials"])
 
-MaterialPath = PathParam(pattern=ID_PATTERN, description="material id", examples=["white-lambert"])
+MaterialPath = PathParam(pattern=ID_PATTERN, min_length=1, max_length=ID_MAX_LENGTH, description="material id",
+                         examples=["white-lambert"])
+
 
 _CREATE_BODY = {"requestBody": {"required": True, "content": {
     "application/json": {"schema": MaterialCreate.model_json_schema()},
     "multipart/form-data": {"schema": {
         "type": "object", "required": ["id", "file"],
-        "properties": {"id": {"type": "string", "pattern": ID_PATTERN},
-                       "description": {"type": "string"},
+        "properties": {"id": {"type": "string", "pattern": ID_PATTERN, "minLength": 1, "maxLength": ID_MAX_LENGTH},
+                       "description": {"type": "string", "maxLength": DESCRIPTION_MAX_LENGTH},
                        "file": {"type": "string", "format": "binary",
                                 "description": "MERL .binary, OpenEXR table or .onnx fit"}}}},
 }}}
@@ -66,9 +68,7 @@ async def _create_from_upload(request: Request, catalog: Catalog, settings: Sett
     if not isinstance(file, UploadFile):
         raise HTTPException(422, "file: missing (a multipart field named 'file')")
     check_id(material_id)
-    description = form.get("description") or ""
-    if not isinstance(description, str):
-        raise HTTPException(422, "description: expected text")
+    description = check_description(form.get("description") or "")
     if material_id in catalog:
         raise HTTPException(409, f"material {material_id!r} exists already")
     data = await file.read()
