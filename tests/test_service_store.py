@@ -61,6 +61,15 @@ def test_a_worker_holding_the_old_material_answers_with_the_recreated_one(tmp_pa
     assert set(listed) == {"white", "x"}
 
 
+def test_a_worker_lists_without_what_another_deleted(tmp_path):
+    a, b = two_workers(tmp_path)
+    a.add("x", lambert(0.2))
+    a.brdf("x")
+    b.remove("x")
+    assert [m["id"] for m in a.list()] == ["white"]
+    assert "x" not in a.cache
+
+
 def test_recreated_in_a_worker_that_never_saw_the_delete(tmp_path):
     """b's lookups between the delete and the re-create see nothing; its list afterwards
     shows the new material, and its delete removes exactly the new one."""

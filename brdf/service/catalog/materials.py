@@ -99,7 +99,10 @@ class Catalog:
             for found in self.store.entries():
                 self._adopt(found)
             for entry in [e for e in self._entries.values() if e.origin in WRITTEN]:
-                self.entry(entry.id)
+                try:
+                    self.entry(entry.id)  # forgets it if another worker deleted it
+                except MaterialNotFound:
+                    pass
         with self._lock:
             return [e.summary() for e in self._entries.values()]
 
