@@ -399,7 +399,7 @@ def test_queries_waiting_for_a_thread_are_bounded(tmp_path_factory):
             gated.gate.set()
             return refused, await running, await waiting
 
-    refused, *served = asyncio.run(asyncio.wait_for(scenario(), 2 * DEADLINE_S))
+    refused, *served = asyncio.run(asyncio.wait_for(scenario(), QUERY_S))  # kernels may compile
     assert refused.status_code == 503
     assert refused.headers["retry-after"].isdigit()
     assert "BRDF_MAX_QUEUED" in refused.json()["detail"]
