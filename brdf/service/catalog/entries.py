@@ -11,14 +11,13 @@ or a bare list of such entries; TOML uses ``[[materials]]`` tables with the same
 from __future__ import annotations
 
 import json
+import math
 import re
 import threading
 import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-
-import numpy as np
 
 from .. import compute
 
@@ -77,20 +76,78 @@ def check_description(description) -> str:
     return description
 
 
+#: deepest nesting of objects and lists in a spec sent over HTTP
+MAX_SPEC_DEPTH = 32
+#: most values (cells x channels, over every table it bakes) a spec sent over HTTP may ask
+#: for: those of the largest table :data:`brdf.service.compute.MAX_TABLE_CELLS` in RGB
+MAX_TABLE_VALUES = compute.MAX_TABLE_CELLS * 3
+#: the grid a table spec bakes when it gives no shape (``brdf.tabulate.specs``)
+_DEFAULT_SHAPE = (90, 90, 180)
+
+
 def check_request_spec(spec, where: str = "spec") -> None:
-    """Refuse what a spec sent over HTTP may not do: name server files, or ask for a table
-    larger than :data:`brdf.service.compute.MAX_TABLE_CELLS` (``ValueError`` naming the key)."""
-    if isinstance(spec, dict):
-        for key, value in spec.items():
-            if key == "path":
-                raise ValueError(f"{where}.path: file paths are not accepted in a request; upload the file instead")
-            if key == "shape" and isinstance(value, list) and all(isinstance(v, int) for v in value):
-                if int(np.prod(value, dtype=np.float64)) > compute.MAX_TABLE_CELLS:
-                    raise ValueError(f"{where}.shape: {value} has more than {compute.MAX_TABLE_CELLS} cells")
-            check_request_spec(value, f"{where}.{key}")
-    elif isinstance(spec, list):
-        for i, value in enumerate(spec):
-            check_request_spec(value, f"{where}[{i}]")
+    """Refuse what a spec sent over HTTP may not do (``ValueError`` naming the key): name
+    server files, or ask for tables larger than the service bakes (:func:`check_table_sizes`)."""
+    check_table_sizes(spec, where, paths=False)
+
+
+def check_table_sizes(spec, where: str = "spec", paths: bool = True) -> int:
+    """Check the tables a spec would bake before anything is built; return their values.
+
+    Each ``shape`` must be three integers (``[90.0, 90, 180]`` is refused, as the table
+    model refuses it, so that no cap is checked on one reading and built on another), of
+    at most :data:`brdf.service.compute.MAX_TABLE_CELLS` cells; all the tables of the spec
+    together (a table without a shape counts its default 90 x 90 x 180) hold at most
+    :data:`MAX_TABLE_VALUES` values, cells times the channels of their source (one per
+    wavelength). A nested spec given as JSON text (a ``source`` may be) is read and checked
+    like an object; nesting deeper than :data:`MAX_SPEC_DEPTH` is refused. ``paths=False``
+    also refuses any ``path`` (a file of the server).
+    """
+    total = _table_values(spec, where, paths, 0)
+    if total > MAX_TABLE_VALUES:
+        raise ValueError(f"{where}: its tables hold {total} values (cells x channels) in all, more than "
+                         f"{MAX_TABLE_VALUES}")
+    return total
+
+
+def _table_values(spec, where: str, paths: bool, depth: int) -> int:
+    if depth > MAX_SPEC_DEPTH:
+        raise ValueError(f"{where}: nested more than {MAX_SPEC_DEPTH} levels deep")
+    if isinstance(spec, list):
+        return sum(_table_values(v, f"{where}[{i}]", paths, depth + 1) for i, v in enumerate(spec))
+    if not isinstance(spec, dict):
+        return 0
+    total = 0
+    for key, value in spec.items():
+        if key == "path" and not paths:
+            raise ValueError(f"{where}.path: file paths are not accepted in a request; upload the file instead")
+        if key == "source" and isinstance(value, str):
+            try:
+                value = json.loads(value)  # as the table model reads a spec given as text
+            except ValueError:
+                continue  # not a spec: the model refuses it
+        total += _table_values(value, f"{where}.{key}", paths, depth + 1)
+    if "shape" in spec or (spec.get("model") == "table" and "source" in spec):
+        shape = _table_shape(spec.get("shape", list(_DEFAULT_SHAPE)), f"{where}.shape")
+        source = spec.get("source")
+        if isinstance(source, str):
+            try:
+                source = json.loads(source)
+            except ValueError:
+                source = None
+        total += math.prod(shape) * spec_channels(source if isinstance(source, dict) else {})
+    return total
+
+
+def _table_shape(shape, where: str) -> list[int]:
+    if (not isinstance(shape, list) or len(shape) != 3
+            or not all(isinstance(v, int) and not isinstance(v, bool) for v in shape)):
+        raise ValueError(f"{where}: expected three integers [n_theta_h, n_theta_d, n_phi_d], got {shape!r}")
+    if min(shape) < 1:
+        raise ValueError(f"{where}: {shape} must be positive")
+    if math.prod(shape) > compute.MAX_TABLE_CELLS:
+        raise ValueError(f"{where}: {shape} has more than {compute.MAX_TABLE_CELLS} cells")
+    return shape
 
 
 def spec_channels(spec: dict) -> int:

@@ -147,12 +147,25 @@ class Catalog:
         return brdf
 
     def _build(self, entry: Entry, hold: bool = True) -> None:
+        """Build ``entry``'s BRDF (blocking: callers are worker threads, never the event
+        loop). What the BRDF records of its spec and source names files by
+        :meth:`file_names`, not paths (a table exported from it carries them), and so do
+        the errors."""
         spec = entry.active_spec or entry.spec
+        names = self.file_names(entry)
         t0 = time.perf_counter()
         try:
             brdf = models.from_spec(spec)
-        except ValueError as e:
-            raise ValueError(f"material {entry.id!r}: {e}") from None
+        except (ValueError, OSError) as e:
+            raise ValueError(f"material {entry.id!r}: {without_paths(str(e), names)}") from None
+        if names:
+            if isinstance(getattr(brdf, "spec", None), dict):
+                brdf.spec = public_spec(brdf.spec, names)
+            source = getattr(brdf, "__dict__", {}).get("source")
+            if isinstance(source, dict) and isinstance(source.get("file"), str):
+                shown = next((v["name"] for k, v in names.items() if Path(k).name == source["file"]), None)
+                if shown is not None:
+                    brdf.source = {**source, "file": shown}
         entry.load_s = time.perf_counter() - t0
         entry.stats = None
         entry.brdf = brdf
@@ -306,8 +319,27 @@ class Catalog:
             Path(path).unlink(missing_ok=True)
 
     # -- statistics -----------------------------------------------------------------
+    def file_names(self, entry: Entry) -> dict[str, dict]:
+        """What answers show instead of each file an entry's specs name, by path: the
+        upload record of an uploaded material (of its base, for a scene's derived
+        material), else the file's name without its folders."""
+        owner = entry
+        held = self.derived.get(entry.id)
+        if held is not None:
+            owner = self._entries.get(held[1], entry)
+        names = {}
+        for spec in (entry.spec, entry.active_spec):
+            for path in spec_paths(spec):
+                names[path] = {"name": Path(path).name}
+        for path in owner.files:
+            if owner.upload is not None:
+                names[str(path)] = dict(owner.upload)
+        return names
+
     def details(self, material_id: str) -> dict:
-        """Summary, spec and statistics (builds the material; albedo is estimated once)."""
+        """Summary, spec and statistics (builds the material; albedo is estimated once).
+        The specs show no server path: a file is shown by :meth:`file_names`, as
+        ``{"file": {"name": ..., ...}}`` in place of its ``path``."""
         brdf = self.brdf(material_id)
         entry = self.entry(material_id)
         if entry.stats is None:
@@ -319,10 +351,45 @@ class Catalog:
                 "table_shape": table_shape(brdf),
                 "energy_conserving": bool(getattr(brdf, "energy_conserving", True)),
             }
-        return {**entry.summary(), "spec": entry.spec, "active_spec": entry.active_spec,
+        names = self.file_names(entry)
+        return {**entry.summary(), "spec": public_spec(entry.spec, names),
+                "active_spec": None if entry.active_spec is None else public_spec(entry.active_spec, names),
                 "origin": entry.origin,
                 "statistics": {**entry.stats, "memory_bytes": entry.held_bytes,
                                "load_seconds": entry.load_s}}
+
+
+def spec_paths(spec) -> list[str]:
+    """Every ``path`` (a file of the server) named in a spec, nested specs included."""
+    if isinstance(spec, dict):
+        own = [spec["path"]] if isinstance(spec.get("path"), str) else []
+        return own + [p for k, v in spec.items() if k != "path" for p in spec_paths(v)]
+    if isinstance(spec, list):
+        return [p for v in spec for p in spec_paths(v)]
+    return []
+
+
+def public_spec(spec, names: dict[str, dict]):
+    """A copy of ``spec`` with every ``"path": P`` replaced by ``"file": names[P]`` (or the
+    file's name without its folders): what an answer may show."""
+    if isinstance(spec, dict):
+        out = {}
+        for key, value in spec.items():
+            if key == "path" and isinstance(value, str):
+                out["file"] = dict(names.get(value) or {"name": Path(value).name})
+            else:
+                out[key] = public_spec(value, names)
+        return out
+    if isinstance(spec, list):
+        return [public_spec(v, names) for v in spec]
+    return spec
+
+
+def without_paths(text: str, names: dict[str, dict]) -> str:
+    """``text`` with each path of ``names`` replaced by its shown name (longest first)."""
+    for path in sorted(names, key=len, reverse=True):
+        text = text.replace(path, names[path]["name"])
+    return text
 
 
 def table_shape(brdf) -> list[int] | None:

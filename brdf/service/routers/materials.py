@@ -1,26 +1,37 @@
-"""The material catalog: list, inspect, create (spec or file upload), delete."""
+"""The material catalog: list, inspect, create (spec or file upload), delete.
+
+An uploaded file is checked before it becomes a material (:mod:`brdf.service.uploads`), in a
+worker thread (an ONNX graph's validation and first run in a limited child process), and
+refused with a JSON ``detail`` naming the upload: 422 for a file that is not a valid
+material, 413 for one that asks for more than a reader's limit (channels, decoded bytes,
+initialisers), 507 past the data quota (``BRDF_DATA_MAX_MB``), 503 with Retry-After when
+every check slot stays busy. Answers never show a server path: a material's spec shows its
+upload as ``{"file": {"name", "format", "bytes", "channels"}}``.
+"""
 
 from __future__ import annotations
-
-from pathlib import Path
 
 from fastapi import APIRouter, Depends, HTTPException, Path as PathParam, Request, Response
 from starlette.concurrency import run_in_threadpool
 from starlette.datastructures import UploadFile
 from starlette.requests import Request as StarletteRequest
 
+from brdf.tabulate.limits import LimitExceeded
+
 from .. import uploads
 from ..catalog import DESCRIPTION_MAX_LENGTH, ID_MAX_LENGTH, ID_PATTERN, Catalog, check_description, check_id
 from ..deps import get_catalog, get_settings, media_type, read_body, require_writer
-from ..schemas import MaterialCreate, MaterialDetail, MaterialSummary
+from ..schemas import Error, MaterialCreate, MaterialDetail, MaterialSummary
 from ..settings import Settings
 from ._docs import AUTH, BAD_INPUT, MEDIA, NOT_FOUND, TOO_LARGE
+
+BUSY = {503: {"model": Error, "description": "every check of uploaded files busy (Retry-After)"}}
+QUOTA = {507: {"model": Error, "description": "an upload past the data quota (BRDF_DATA_MAX_MB)"}}
 
 router = APIRouter(prefix="/v1/materials", tags=["materials"])
 
 MaterialPath = PathParam(pattern=ID_PATTERN, min_length=1, max_length=ID_MAX_LENGTH, description="material id",
                          examples=["white-lambert"])
-
 
 _CREATE_BODY = {"requestBody": {"required": True, "content": {
     "application/json": {"schema": MaterialCreate.model_json_schema()},
@@ -35,7 +46,7 @@ _CREATE_BODY = {"requestBody": {"required": True, "content": {
 
 @router.get("", summary="every material (id, model, description, channels, loaded)")
 async def list_materials(catalog: Catalog = Depends(get_catalog)) -> list[MaterialSummary]:
-    return catalog.list()
+    return await run_in_threadpool(catalog.list)  # reads the store's records
 
 
 @router.get("/{material_id}", summary="one material with its spec and statistics",
@@ -47,7 +58,8 @@ async def get_material(material_id: str = MaterialPath, catalog: Catalog = Depen
 
 @router.post("", status_code=201, summary="create a material from a spec (JSON) or a file (multipart)",
              dependencies=[Depends(require_writer)], openapi_extra=_CREATE_BODY,
-             responses={**AUTH, **BAD_INPUT, **TOO_LARGE, **MEDIA, 409: {"description": "id taken"}})
+             responses={**AUTH, **BAD_INPUT, **TOO_LARGE, **MEDIA, 409: {"description": "id taken"}, **BUSY,
+                        **QUOTA})
 async def create_material(request: Request, catalog: Catalog = Depends(get_catalog),
                           settings: Settings = Depends(get_settings)) -> MaterialSummary:
     kind = media_type(request)
@@ -72,18 +84,28 @@ async def _create_from_upload(request: Request, catalog: Catalog, settings: Sett
     if material_id in catalog:
         raise HTTPException(409, f"material {material_id!r} exists already")
     data = await file.read()
+    name = uploads.display_name(file.filename)
     fmt = uploads.detect_format(data, file.filename)
-    data_dir = request.app.state.data_dir() / "files"
+    data_dir = request.app.state.data_dir
 
     def build():
-        path, spec = uploads.store(data, fmt, data_dir)
+        # checked (an ONNX graph in a child process) and built here, in a worker thread
+        stored = uploads.store_checked(data, fmt, name, data_dir() / "files", settings.data_max_mb * 2**20)
         try:
-            return catalog.add(material_id, spec, description, "upload", files=(path,))
+            return catalog.add(material_id, stored.spec, description, "upload", files=(stored.path,),
+                               upload=stored.upload)
         except BaseException:
-            Path(path).unlink(missing_ok=True)
+            stored.path.unlink(missing_ok=True)
             raise
 
-    entry = await run_in_threadpool(build)
+    try:
+        entry = await run_in_threadpool(build)
+    except uploads.QuotaExceeded as e:
+        raise HTTPException(507, str(e)) from None
+    except uploads.Busy as e:
+        raise HTTPException(503, str(e), headers={"Retry-After": "5"}) from None
+    except LimitExceeded as e:  # the file asks for more than a reader's limit
+        raise HTTPException(413, str(e)) from None
     return entry.summary()
 
 
