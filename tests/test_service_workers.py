@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import http.client
 import json
+import time
 from pathlib import Path
 
 import pytest
@@ -71,6 +72,11 @@ def test_metrics_add_up_the_requests_of_both_workers(tmp_path):
             sent += 1
             rows += sent % 5 + 1
             _post(port, sent % 5 + 1)  # a new connection each: the kernel hands it to either worker
+        # a request is counted once its answer has gone out, so the client may read the
+        # answer before the count: wait (bounded) until every answered request is counted
+        deadline = time.monotonic() + 30
+        while sum(_per_worker(folder).values()) < sent and time.monotonic() < deadline:
+            time.sleep(0.05)
         per_worker = _per_worker(folder)
         assert len(per_worker) == 2, f"{sent} connections all answered by one worker"
         for _ in range(4):  # whichever worker answers the scrape, it reports the sum
