@@ -350,6 +350,15 @@ def test_connections_that_send_nothing_leave_new_ones_answered(port):
             c.close()
 
 
+#: what uvicorn's httptools protocol (the server of `brdf serve`) cannot do with its
+#: documented settings: no head-size limit, no head-read deadline, and every pipelined head
+#: queued (see the closing note of issue 18 and docs/performance.md); strict, so that a
+#: server which does them turns these into failures to remove the marks
+UVICORN_GAP = pytest.mark.xfail(strict=True, reason="uvicorn (httptools): no head limit, head deadline or "
+                                "pipelining bound among its documented settings")
+
+
+@UVICORN_GAP
 def test_connections_that_send_nothing_are_closed(port):
     """Issue 18: a head not complete within 10 s (a setting) closes the connection."""
     conns = _idle_and_partial(port)
@@ -361,6 +370,7 @@ def test_connections_that_send_nothing_are_closed(port):
             c.close()
 
 
+@UVICORN_GAP
 @pytest.mark.parametrize("shape", ["one long line", "many lines"])
 def test_a_head_over_64_kib_is_431(port, shape):
     if shape == "one long line":
@@ -393,6 +403,28 @@ def test_a_client_that_pipelines_without_reading_holds_bounded_memory(port, work
         first = c.response()  # what it did answer is whole and right
         assert first.status == 200, first
         assert np.array(first.json()["wi"]).shape == (MAX_JSON_ROWS, 3)
+
+
+@UVICORN_GAP
+def test_a_client_that_pipelines_tiny_requests_without_reading_holds_bounded_memory(port, workers):
+    """8 MiB of pipelined 38-byte heads (about 220,000 requests) on one connection that never
+    reads its answers, with a small receive window: once the unsent answers pass a bound
+    the server stops reading from it, so the workers' memory stays within RSS_SLACK."""
+    one = b"GET /healthz HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n"
+    before = rss(workers)
+    with Conn(port, 5, rcvbuf=4096) as c:
+        block = one * ((256 << 10) // len(one))
+        sent = 0
+        while sent < 8 << 20:
+            try:
+                n = c.send(block)
+            except TimeoutError:  # the server stopped reading from it: what the issue asks
+                break
+            if not n:
+                break
+            sent += len(block)
+        assert_rss_bounded(before, polls=10)
+        check_service(port)
 
 
 # -- request smuggling and malformed framing ------------------------------------------------
