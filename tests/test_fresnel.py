@@ -153,3 +153,24 @@ def test_table_mode_interpolates_linearly(rng):
     tab = rng.random((17, 3))
     c = np.r_[COS_EDGES, rng.random(300), np.linspace(0, 1, 17)]
     np.testing.assert_allclose(optics.Fresnel(table=tab)(c), ref.table(c, tab), rtol=1e-14, atol=1e-15)
+
+
+def test_block_form_equals_the_row_form(rng):
+    """The model kernels' block form (one channel over many cosines, the loop they vectorise)
+    gives the row form bit for bit, in both modes, and says which channels repeat an index."""
+    from brdf.models.kernels import fresnel as kf
+
+    eta = np.r_[[n for n, _ in INDICES], 1.5, 1.5, 0.2]
+    k = np.r_[[kk for _, kk in INDICES], 0.0, 0.0, 3.9]
+    c = np.r_[COS_EDGES, rng.random(300), np.linspace(0, 1, 17)]
+    tab = rng.random((17, eta.size))
+    for mode, table in ((kf.EXACT, kf.no_table(eta.size)), (kf.TABLE, tab)):
+        rows = np.empty((c.size, eta.size))
+        kf.reflectance_rows(c, mode, eta, k, table, rows)
+        block = np.empty(c.size)
+        for j in range(eta.size):
+            kf.reflectance_block(c, c.size, mode, eta, k, table, j, block)
+            assert np.array_equal(block, rows[:, j]), (mode, eta[j], k[j])
+    repeats = [kf.repeats_channel(kf.EXACT, eta, k, j) for j in range(eta.size)]
+    assert [j for j, r in enumerate(repeats) if r] == [eta.size - 2]
+    assert not any(kf.repeats_channel(kf.TABLE, eta, k, j) for j in range(eta.size))

@@ -19,6 +19,10 @@ incident direction and the (micro)normal, clamped into [0, 1] (NaN counts as gra
   ``EXACT`` uses :func:`dielectric` where k = 0 and :func:`conductor` otherwise (the two
   agree where both apply), mode ``TABLE`` interpolates linearly in a table (M, C) sampled at
   cos theta = linspace(0, 1, M) (the spectral reduction to RGB of :mod:`brdf.models.optics`).
+* :func:`reflectance_block` -- the same over many cosines for one channel, the formula
+  chosen once: the formulas are written with selects, not branches, so that this loop
+  vectorises (the model kernels use it for the exact formulas); :func:`repeats_channel`
+  says when a channel has the index of the one before (grey glass: one formula for three).
 """
 
 from __future__ import annotations
@@ -46,16 +50,15 @@ def clamp_cos(c):
 def dielectric(c, eta):
     """Unpolarised reflectance of a real relative index ``eta`` > 0 at cosine ``c``."""
     c = clamp_cos(c)
-    if eta == 1.0:
-        return 0.0
     g2 = (eta - 1.0) * (eta + 1.0) + c * c  # (eta - 1)(eta + 1): exact near eta = 1
-    if not g2 > 0.0:
-        return 1.0  # total internal reflection
-    g = math.sqrt(g2)
+    # selects rather than branches (a loop of these vectorises): where g2 <= 0 the value
+    # computed from g = 0 is discarded
+    g = math.sqrt(max(g2, 0.0))
     a = (g - c) / (g + c)
     b = (c * (g + c) - 1.0) / (c * (g - c) + 1.0)
-    f = 0.5 * a * a * (1.0 + b * b)
-    return min(max(f, 0.0), 1.0)
+    f = min(max(0.5 * a * a * (1.0 + b * b), 0.0), 1.0)
+    f = f if g2 > 0.0 else 1.0  # total internal reflection
+    return 0.0 if eta == 1.0 else f  # no interface
 
 
 @njit(**_jit)
@@ -66,14 +69,14 @@ def conductor(c, eta, k):
     zx = (eta - 1.0) * (eta + 1.0) - k * k + c * c
     zy = 2.0 * eta * k
     n2x = eta * eta - k * k
-    # g = sqrt(z), principal root (Im g >= 0 since zy >= 0)
+    # g = sqrt(z), principal root (Im g >= 0 since zy >= 0): the larger of |Re g|, Im g from
+    # sqrt((|z| + |zx|) / 2), the other as zy / (2 larger) (no cancellation); selects rather
+    # than branches, so that a loop of these vectorises
     mz = math.sqrt(zx * zx + zy * zy)
-    if zx >= 0.0:
-        gr = math.sqrt(0.5 * (mz + zx))
-        gi = zy / (2.0 * gr) if gr > 0.0 else 0.0
-    else:
-        gi = math.sqrt(0.5 * (mz - zx))
-        gr = zy / (2.0 * gi)
+    big = math.sqrt(0.5 * (mz + abs(zx)))
+    small = zy / (2.0 * big) if big > 0.0 else 0.0
+    gr = big if zx >= 0.0 else small
+    gi = small if zx >= 0.0 else big
     s_num = (c - gr) * (c - gr) + gi * gi
     s_den = (c + gr) * (c + gr) + gi * gi
     pr = n2x * c
@@ -83,10 +86,8 @@ def conductor(c, eta, k):
     # n = 1 is no interface (r = 0); a vanishing denominator means r = 0
     rs = s_num / s_den if s_den > 0.0 else 0.0
     rp = p_num / p_den if p_den > 0.0 else 0.0
-    if eta == 1.0 and k == 0.0:
-        return 0.0
-    f = 0.5 * (rs + rp)
-    return min(max(f, 0.0), 1.0)
+    f = min(max(0.5 * (rs + rp), 0.0), 1.0)
+    return 0.0 if eta == 1.0 and k == 0.0 else f
 
 
 @njit(inline="always", **_jit)
@@ -110,6 +111,34 @@ def reflectance(c, mode, eta, k, table, j):
     if k[j] == 0.0:
         return dielectric(c, eta[j])
     return conductor(c, eta[j], k[j])
+
+
+@njit(inline="always", **_jit)
+def repeats_channel(mode, eta, k, j):
+    """Whether channel ``j`` > 0 has the exact index of channel j - 1 (same reflectance)."""
+    return mode != TABLE and j > 0 and eta[j] == eta[j - 1] and k[j] == k[j - 1]
+
+
+@njit(inline="always", **_jit)
+def reflectance_block(c, m, mode, eta, k, table, j, out):
+    """out[r] = reflectance(c[r], mode, eta, k, table, j) for r < m.
+
+    The channel's choice of formula is made once for the block, so that the loop over the
+    rows is one formula without branches, which the compiler vectorises (the model kernels
+    fill ``c`` row by row, then call this per channel).
+    """
+    if mode == TABLE:
+        for r in range(m):
+            out[r] = reflectance(c[r], TABLE, eta, k, table, j)
+    elif k[j] == 0.0:
+        e = eta[j]
+        for r in range(m):
+            out[r] = dielectric(c[r], e)
+    else:
+        e = eta[j]
+        kj = k[j]
+        for r in range(m):
+            out[r] = conductor(c[r], e, kj)
 
 
 @njit(parallel=True, **_jit)
