@@ -205,8 +205,11 @@ def smith_sample(wo, u, kind, ax, ay, table, mode, eta, k, ftable, wi, pdf, weig
 def _p_specular(oz, ks, d_mean, mode, eta, k, ftable, nc):
     """Probability of the specular lobe: s / (s + d), s = ks mean F(cos theta_o), d = mean diffuse."""
     s = 0.0
+    fj = 0.0
     for j in range(nc):
-        s += reflectance(oz, mode, eta, k, ftable, j)
+        if not repeats_channel(mode, eta, k, j):
+            fj = reflectance(oz, mode, eta, k, ftable, j)
+        s += fj
     s *= ks / nc
     return specular_probability(d_mean, s, 1.0)
 
@@ -233,8 +236,11 @@ def _lobes_at(ix, iy, iz, ox, oy, oz, kind, alphas, weights, table, ks, diffuse,
             # V-cavity G = min(1, 2 (n.h)(n.o) / (o.h), 2 (n.h)(n.i) / (o.h))
             g = min(1.0, 2.0 * hz * min(oz, iz) / c)
             s = _finite(ks * d * g / (4.0 * iz * oz))
+        fj = 0.0
         for j in range(f.shape[1]):
-            f[q, j] = diffuse[j] / _PI + (s * reflectance(c, mode, eta, k, ftable, j) if s > 0.0 else 0.0)
+            if s > 0.0 and not repeats_channel(mode, eta, k, j):
+                fj = reflectance(c, mode, eta, k, ftable, j)
+            f[q, j] = diffuse[j] / _PI + (s * fj if s > 0.0 else 0.0)
     p = 0.0
     if want_p:
         ps = _finite(d * hz / (4.0 * c)) if d > 0.0 else 0.0  # D(h) cos theta_h / (4 o.h)
