@@ -116,8 +116,10 @@ def _ashikhmin_shirley(prm, ix, iy, iz, ox, oy, oz):
 
 @njit(inline="always", **_jit)
 def _oren_nayar(prm, ix, iy, iz, ox, oy, oz):
-    si = math.hypot(ix, iy)
-    so = math.hypot(ox, oy)
+    # sin theta of unit directions (a square root of the sum: libm's hypot, correctly
+    # rounded, costs as much as the rest of the row; its range safety is not needed)
+    si = math.sqrt(ix * ix + iy * iy)
+    so = math.sqrt(ox * ox + oy * oy)
     th_i = math.atan2(si, iz)
     th_o = math.atan2(so, oz)
     alpha = max(th_i, th_o)
