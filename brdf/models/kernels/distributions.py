@@ -78,7 +78,7 @@ def D(kind, mx, my, mz, ax, ay, table):
         e = 2.0 / (ax * ax) - 2.0
         d = (e + 2.0) / (2.0 * _PI) * min(mz, 1.0) ** e
     else:
-        b = math.atan2(math.sqrt(mx * mx + my * my), mz) / ax
+        b = math.atan(math.sqrt(mx * mx + my * my) / mz) / ax  # theta_h / m (mz > 0; atan2 costs more)
         d = table[table.shape[0] - 1, 2] * math.exp(-b * b)
     if not math.isfinite(d):
         return 0.0
