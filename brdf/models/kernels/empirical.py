@@ -26,7 +26,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit, prange
 
-from . import lobes, warps
+from . import fresnel, lobes, warps
 from .directions import PARALLEL_ROWS, half_vector, unit_pair, unit_sample_row
 
 _jit = dict(cache=True, nogil=True, error_model="numpy")
@@ -107,8 +107,10 @@ def _ashikhmin_shirley(prm, ix, iy, iz, ox, oy, oz):
     kh = ix * hx + iy * hy + iz * hz
     power = math.pow(hz, warps.anisotropic_power_exponent(hx, hy, prm[0], prm[1]))
     spec = prm[2] * power / max(kh * max(iz, oz), AS_MIN_DEN)
-    # Schlick's (1 - k.h)^5 with k.h clamped to [0, 1] (rounding can put it a few ulp above 1)
-    t = 1.0 - min(max(kh, 0.0), 1.0)
+    # Schlick's F = rs + (1 - rs) t^5 (fresnel.schlick), factored so that the caller makes
+    # each channel's F from spec and spec t^5 without a power per channel; k.h clamped to
+    # [0, 1] as there (rounding can put it a few ulp above 1)
+    t = 1.0 - fresnel.clamp_cos(kh)
     g = (1.0 - (1.0 - 0.5 * iz) ** 5) * (1.0 - (1.0 - 0.5 * oz) ** 5)
     p_s = warps.half_to_incident_pdf(prm[5] * power, ox * hx + oy * hy + oz * hz)
     return spec, spec * t ** 5, g, p_s
@@ -169,9 +171,7 @@ def specular_probability(kind, prm, oz):
         return prm[2]
     if kind == ASHIKHMIN_SHIRLEY:
         # the specular reflectance seen from wo, Schlick's F(cos theta_o) of mean(rs)
-        rs = prm[4]
-        w_s = rs + (1.0 - rs) * min(max(1.0 - oz, 0.0), 1.0) ** 5
-        return lobes.specular_probability(prm[3], w_s, 0.5)
+        return lobes.specular_probability(prm[3], fresnel.schlick(oz, prm[4]), 0.5)
     return 0.0  # LAMBERT, OREN_NAYAR: cosine-weighted only
 
 
