@@ -188,3 +188,42 @@ def test_limits_follow_the_settings():
     limits = query.Limits.of(Settings(max_batch=5, max_answer_mb=2, max_json_rows=9))
     assert limits == query.Limits(5, 2 * 2**20, 9)
     assert [query.columns(op, 5) for op in ("eval", "pdf", "eval_pdf", "sample")] == [5, 1, 6, 9]
+
+
+# -- table files: values of the file within BRDF_MAX_ANSWER_MB, before any baking -----------
+
+#: exactly a 4 x 4 x 8 OpenEXR table of 3 float32 channels
+TABLE_LIMIT = 4 * 4 * 8 * 3 * 4
+
+
+@pytest.fixture(scope="module")
+def table_client():
+    settings = Settings(builtin=False, max_answer_mb=TABLE_LIMIT / 2**20)
+    with TestClient(app_with(settings)) as c:
+        yield c
+
+
+@pytest.mark.parametrize("material, fmt, shape", [
+    ("white", "exr", "4,4,8"),      # 3 channels x 4 bytes: the limit itself
+    ("white", "exr", "4,4,9"),      # one more column of cells
+    ("spectral", "exr", "4,4,8"),   # 8 channels
+    ("white", "merl", "4,4,8"),     # MERL: three float64 channels
+    ("white", "merl", None),        # MERL's only shape, 90 x 90 x 180
+    ("white", "exr", None),         # the default 90 x 90 x 180
+])
+def test_a_table_file_over_the_answer_limit_is_413_before_baking(table_client, material, fmt, shape,
+                                                                   monkeypatch):
+    cells = int(np.prod([int(x) for x in shape.split(",")])) if shape else 90 * 90 * 180
+    size = cells * (3 * 8 if fmt == "merl" else CHANNELS[material] * 4)
+    baked = []
+    real = compute.export_table
+    monkeypatch.setattr(compute, "export_table", lambda *a: baked.append(a) or real(*a))
+    params = {"format": fmt, **({"shape": shape} if shape else {})}
+    r = table_client.get(f"/v1/materials/{material}/table", params=params)
+    if size <= TABLE_LIMIT:
+        assert r.status_code == 200, r.text
+        assert len(r.content) > 0 and baked
+    else:
+        assert r.status_code == 413, r.text
+        assert "BRDF_MAX_ANSWER_MB" in r.json()["detail"]
+        assert not baked

@@ -1,5 +1,7 @@
 """A material as a half-angle table file (OpenEXR or MERL binary).
 
+A file is bounded like every answer: its values (cells x channels, float32 for OpenEXR,
+three float64 for MERL) within ``BRDF_MAX_ANSWER_MB``, checked before any baking (413).
 Exported files are kept with their material in the memory cache
 (:meth:`brdf.service.catalog.MemoryCache.keep_table`: a few per material, counted against
 ``BRDF_CACHE_MB``). A file records its source as a spec that names files by name, never by
@@ -17,14 +19,33 @@ from starlette.concurrency import run_in_threadpool
 
 from .. import compute
 from ..catalog import Catalog
-from ..deps import get_catalog
-from ._docs import BAD_INPUT, NOT_FOUND
+from ..codec import AnswerTooLarge
+from ..deps import get_catalog, get_settings
+from ..settings import Settings
+from ._docs import BAD_INPUT, NOT_FOUND, TOO_LARGE
 from .materials import MaterialPath
 
 router = APIRouter(prefix="/v1/materials", tags=["tables"])
 
 _MEDIA = {"exr": "image/x-exr", "merl": "application/octet-stream"}
 _DIGITS = re.compile(r"[0-9]{1,7}")
+#: the shape a table is baked at when none is asked (MERL's)
+DEFAULT_SHAPE = (90, 90, 180)
+
+
+def file_bytes(fmt: str, shape: tuple[int, int, int], channels: int) -> int:
+    """Bytes of the values of a table file: float32 per channel for OpenEXR, MERL's three
+    float64 channels whatever the material's."""
+    cells = math.prod(shape)
+    return cells * 3 * 8 if fmt == "merl" else cells * max(int(channels), 1) * 4
+
+
+def check_file_size(fmt: str, shape, channels: int, max_answer_mb: float) -> None:
+    """:class:`AnswerTooLarge` (413) when the file would exceed ``BRDF_MAX_ANSWER_MB``."""
+    size, limit = file_bytes(fmt, shape, channels), int(max_answer_mb * 2**20)
+    if size > limit:
+        raise AnswerTooLarge(f"a {fmt} table of shape {list(shape)} with {channels} channels holds {size} "
+                             f"bytes of values, over the answer limit of {limit} bytes (BRDF_MAX_ANSWER_MB)")
 
 
 def parse_shape(text: str | None) -> tuple[int, int, int] | None:
@@ -47,16 +68,18 @@ def parse_shape(text: str | None) -> tuple[int, int, int] | None:
 @router.get("/{material_id}/table", summary="the baked half-angle table as a file",
             response_class=Response,
             responses={200: {"content": {"image/x-exr": {}, "application/octet-stream": {}},
-                             "description": "the table file"}, **NOT_FOUND, **BAD_INPUT})
+                             "description": "the table file"}, **NOT_FOUND, **BAD_INPUT, **TOO_LARGE})
 async def table(material_id: str = MaterialPath, format: Literal["exr", "merl"] = Query("exr"),
                 shape: str | None = Query(None, description="NH,ND,NP (theta_h, theta_d, phi_d)"),
-                catalog: Catalog = Depends(get_catalog)) -> Response:
+                catalog: Catalog = Depends(get_catalog), settings: Settings = Depends(get_settings)) -> Response:
     catalog.entry(material_id)
     dims = parse_shape(shape)
     key = (format, dims)
 
     def work():
         brdf = catalog.brdf(material_id)
+        own = tuple(getattr(brdf, "shape", ())[:3]) if hasattr(brdf, "save") else ()
+        check_file_size(format, dims or own or DEFAULT_SHAPE, brdf.channels, settings.max_answer_mb)
         entry = catalog.entry(material_id)
         data = catalog.cache.table(entry, key)
         if data is None:
