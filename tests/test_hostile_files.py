@@ -408,11 +408,17 @@ def test_the_tabulate_layer_keeps_no_bake_nobody_holds():
     a = models.from_spec(spec)
     b = models.from_spec({**spec, "interpolation": "nearest"})
     assert a.values is b.values
+    source = models.registry.parse_spec(spec["source"])  # as the bake cache keys it
+
+    def held() -> bool:  # other tests' bakes, of other sources, may be there too
+        return any(json.loads(k)["source"] == source for k in list(tabulate_specs._bakes.keys()))
+
+    assert held()
     values = weakref.ref(a.values)
     del a, b
     gc.collect()
     assert values() is None
-    assert all(json.loads(k)["source"]["albedo"] != 0.25 for k in list(tabulate_specs._bakes.keys()))
+    assert not held()
     c = models.from_spec(spec)
     assert models.from_spec(spec).values is c.values  # baked again, shared again
 
