@@ -229,7 +229,7 @@ CRASH = textwrap.dedent("""
     elif point == "upload":        # the upload's file is written, its record not begun
         store._fsync_file = die
     elif point == "delete":        # the record is removed, the file not yet
-        store._fsync_folder = die
+        store.fsync_folder = die
         catalog.remove("gone")
     catalog.add("x", {"model": "lambert", "albedo": 0.5}, origin="upload", files=(upload,))
     print("not killed")

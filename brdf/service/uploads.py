@@ -48,6 +48,8 @@ import uuid
 from dataclasses import dataclass
 from pathlib import Path
 
+from .catalog.store import fsync_folder
+
 EXR_MAGIC = b"\x76\x2f\x31\x01"
 MERL_HEADER = struct.Struct("<3i")
 #: permissions of an uploaded file (the service's user only)
@@ -151,7 +153,7 @@ def store_checked(data: bytes, fmt: str, name: str, folder: Path, quota_bytes: f
         with _quota_lock(folder):
             os.rename(tmp, final)
             renamed = True
-        _fsync_folder(folder)
+        fsync_folder(folder)
     except BaseException:
         if fd is not None:
             (final if renamed else tmp).unlink(missing_ok=True)
@@ -215,14 +217,6 @@ def _write_all(fd: int, data: bytes) -> None:
     view = memoryview(data)
     while view:
         view = view[os.write(fd, view[:1 << 24]):]
-
-
-def _fsync_folder(folder: Path) -> None:
-    fd = os.open(folder, os.O_RDONLY | os.O_DIRECTORY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
 
 
 def default_data_dir() -> Path:

@@ -108,7 +108,7 @@ class SharedStore:
         for f in entry.files:  # the files first: a record on disk names only files on disk
             _fsync_file(Path(f))
         if entry.files:
-            _fsync_folder(Path(entry.files[0]).parent)
+            fsync_folder(Path(entry.files[0]).parent)
         final = self._path(entry.id)
         with self._write_lock():
             tmp = self.folder / f".{uuid.uuid4().hex}{_TMP_SUFFIX}"
@@ -128,7 +128,7 @@ class SharedStore:
                     raise MaterialExists(f"material {entry.id!r} exists already") from None
             finally:
                 tmp.unlink(missing_ok=True)
-            _fsync_folder(self.folder)
+            fsync_folder(self.folder)
 
     def delete(self, material_id: str, generation: str | None = None) -> Entry:
         """Remove the record of ``material_id`` (only if it is of ``generation``, when
@@ -140,7 +140,7 @@ class SharedStore:
             if found is None or found.id != material_id or (generation is not None and found.generation != generation):
                 raise MaterialNotFound(material_id)
             path.unlink()
-            _fsync_folder(self.folder)
+            fsync_folder(self.folder)
         for f in found.files:
             Path(f).unlink(missing_ok=True)
         return found
@@ -263,7 +263,7 @@ def _fsync_file(path: Path) -> None:
         os.close(fd)
 
 
-def _fsync_folder(path: Path) -> None:
+def fsync_folder(path: Path) -> None:
     """Make a folder's new or removed names durable (what ``rename``/``link`` changed)."""
     fd = os.open(path, os.O_RDONLY | os.O_DIRECTORY)
     try:
