@@ -298,9 +298,8 @@ def merl_file(dims, values: bytes) -> bytes:
     return struct.pack("<3i", *dims) + values
 
 
-def onnx_loop(iterations: int = 1 << 62) -> bytes:
-    """An ONNX graph with inputs ``wi``, ``wo`` whose output ``f`` is a Loop of
-    ``iterations`` adding 1 to a scalar (built with ``onnx.helper``)."""
+def loop_body():
+    """The body of an ONNX Loop that adds 1 to a scalar each iteration (``onnx.helper``)."""
     from onnx import TensorProto, helper, numpy_helper
 
     body = helper.make_graph(
@@ -311,6 +310,15 @@ def onnx_loop(iterations: int = 1 << 62) -> bytes:
         [helper.make_tensor_value_info("cond_out", TensorProto.BOOL, []),
          helper.make_tensor_value_info("v_out", TensorProto.FLOAT, [])],
         initializer=[numpy_helper.from_array(np.array(1, np.float32), "one")])
+    return body
+
+
+def onnx_loop(iterations: int = 1 << 62) -> bytes:
+    """An ONNX graph with inputs ``wi``, ``wo`` whose output ``f`` is a Loop of
+    ``iterations`` adding 1 to a scalar (built with ``onnx.helper``)."""
+    from onnx import TensorProto, helper, numpy_helper
+
+    body = loop_body()
     loop = helper.make_node("Loop", ["M", "cond", "v0"], ["f"], body=body)
     graph = helper.make_graph(
         [loop], "loop", [helper.make_tensor_value_info(n, TensorProto.FLOAT, ["N", 3]) for n in ("wi", "wo")],

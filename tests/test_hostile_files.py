@@ -28,6 +28,8 @@ from brdf.tabulate.tables import exr, merl
 from brdf.tabulate.tables import table as table_module
 from brdf.tabulate.tables.table import HalfAngleTable
 
+from hostile import loop_body
+
 # -- EXR ---------------------------------------------------------------------------------
 
 
@@ -246,14 +248,7 @@ def _with(model, nodes=(), inits=(), opsets=(), meta=None):
 
 def _loop_graph(iterations: int):
     """A Loop of ``iterations`` adding 1 to a scalar, its result the output ``f``."""
-    body = helper.make_graph(
-        [helper.make_node("Identity", ["cond_in"], ["cond_out"]), helper.make_node("Add", ["v_in", "one"], ["v_out"])],
-        "body", [helper.make_tensor_value_info("i", TensorProto.INT64, []),
-                 helper.make_tensor_value_info("cond_in", TensorProto.BOOL, []),
-                 helper.make_tensor_value_info("v_in", TensorProto.FLOAT, [])],
-        [helper.make_tensor_value_info("cond_out", TensorProto.BOOL, []),
-         helper.make_tensor_value_info("v_out", TensorProto.FLOAT, [])],
-        initializer=[numpy_helper.from_array(np.array(1, np.float32), "one")])
+    body = loop_body()
     return helper.make_node("Loop", ["M", "cond", "v0"], ["f_loop"], body=body), [
         numpy_helper.from_array(np.array(iterations, np.int64), "M"),
         numpy_helper.from_array(np.array(True), "cond"), numpy_helper.from_array(np.array(0, np.float32), "v0")]

@@ -37,6 +37,8 @@ from brdf.tabulate.neural import nbrdf, onnx_export
 from brdf.tabulate.tables import exr
 from brdf.tabulate.tables.table import HalfAngleTable
 
+from hostile import loop_body
+
 TOKEN = "s3cret"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
 SHAPE = (6, 5, 8)
@@ -72,14 +74,7 @@ def fit_bytes(material: str = "chrome") -> bytes:
 def loop_fit_bytes() -> bytes:
     """A fit with a Loop of 2^62 iterations added (built with ``onnx.helper``)."""
     model = onnx_export.build_model(nbrdf.load_weights("chrome"), {"source": {"model": "nbrdf"}})
-    body = helper.make_graph(
-        [helper.make_node("Identity", ["cond_in"], ["cond_out"]), helper.make_node("Add", ["v_in", "one"], ["v_out"])],
-        "body", [helper.make_tensor_value_info("i", TensorProto.INT64, []),
-                 helper.make_tensor_value_info("cond_in", TensorProto.BOOL, []),
-                 helper.make_tensor_value_info("v_in", TensorProto.FLOAT, [])],
-        [helper.make_tensor_value_info("cond_out", TensorProto.BOOL, []),
-         helper.make_tensor_value_info("v_out", TensorProto.FLOAT, [])],
-        initializer=[numpy_helper.from_array(np.array(1, np.float32), "one")])
+    body = loop_body()
     model.graph.node.append(helper.make_node("Loop", ["M", "cond", "v0"], ["spin"], body=body))
     model.graph.initializer.extend([numpy_helper.from_array(np.array(1 << 62, np.int64), "M"),
                                     numpy_helper.from_array(np.array(True), "cond"),
