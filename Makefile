@@ -1,9 +1,9 @@
 # Quick start: `make serve` (the service on the built-in catalog) and `make test`.
 #
 # Both use one virtual environment, .venv. `make serve` installs only what serving needs
-# (the project without its extras: no torch, no test tools); `make test` adds the `test`
-# and `train` extras and the Python client. Each set has its own stamp file, so `make
-# serve` on a fresh machine installs the small set and a later `make test` the rest.
+# (the project without its extras: no torch, no test tools); `make test` adds the `test`,
+# `train`, `fit` and `plot` extras and the Python client. Each set has its own stamp file,
+# so `make serve` on a fresh machine installs the small set and a later `make test` the rest.
 PYTHON ?= python3
 VENV   := .venv
 PY     := $(VENV)/bin/python
@@ -24,7 +24,7 @@ $(SERVE_STAMP): pyproject.toml | $(PY)
 	touch $@
 
 $(TEST_STAMP): $(SERVE_STAMP) pyproject.toml clients/python/pyproject.toml
-	$(PY) -m pip install --quiet -e '.[train,test]' -e clients/python
+	$(PY) -m pip install --quiet -e '.[train,fit,plot,test]' -e clients/python
 	touch $@
 
 serve: $(SERVE_STAMP)
