@@ -382,3 +382,6 @@ def add_commands(sub: argparse._SubParsersAction, resolver: Resolver | None = No
     fit.add_argument("--samples", type=int, default=SAMPLES, metavar="N", help="training pairs")
     fit.add_argument("--seed", type=int, default=0, metavar="S")
     fit.set_defaults(func=run_fit)
+    from .render import add_command as add_render_command
+
+    add_render_command(sub)
