@@ -385,3 +385,6 @@ def add_commands(sub: argparse._SubParsersAction, resolver: Resolver | None = No
     from .render import add_command as add_render_command
 
     add_render_command(sub)
+    from .ladder import add_command as add_tradeoff
+
+    add_tradeoff(sub)
