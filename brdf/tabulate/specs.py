@@ -90,3 +90,5 @@ def register() -> None:
     register_factory("table", table_from_spec, _describe(TABLE_DESCRIPTION, TABLE_PARAMS))
     register_factory("nbrdf", nbrdf.from_spec, _describe(nbrdf.NeuralMERL.__doc__, nbrdf.NeuralMERL.params))
     register_factory("neural", neural.from_spec, _describe(neural.DESCRIPTION, neural.NeuralBRDF.params))
+    from . import choose  # "auto": chosen by error budget among the representations above
+    register_factory("auto", choose.from_spec, choose.registry_info())
