@@ -315,13 +315,18 @@ def false_colour(error_image, lo: float = FALSE_COLOUR_RANGE[0], hi: float = FAL
 
 
 # -- files -----------------------------------------------------------------------------------
+def _temporary_name(path, tag: str) -> str:
+    """A hidden name beside ``path`` with the same extension, unique to this process."""
+    folder, name = os.path.split(os.path.abspath(os.fspath(path)))
+    stem, ext = os.path.splitext(name)
+    return os.path.join(folder, f".{stem}.{os.getpid()}.{tag}{ext}")
+
+
 def _atomic(path, write) -> None:
     """``write(tmp)`` into a temporary file beside ``path``, then rename it into place (so a
     failure leaves no partial file and an old file untouched); OSError as raised."""
     path = os.fspath(path)
-    folder, name = os.path.split(os.path.abspath(path))
-    stem, ext = os.path.splitext(name)
-    tmp = os.path.join(folder, f".{stem}.{os.getpid()}.tmp{ext}")
+    tmp = _temporary_name(path, "tmp")
     try:
         write(tmp)
         os.replace(tmp, path)
@@ -490,16 +495,29 @@ def run_render(args) -> int:
         image = lit_sphere(brdf, size=size, light=light)
     except ValueError as e:
         raise UsageError(str(e)) from None
-    writes = [("--out", args.out, lambda: write_png(args.out, image))]
+    # every output is made under a temporary name first and renamed into place only when all
+    # are made: a failed command leaves no partial file and changes no existing one
+    outputs = [("--out", args.out, lambda tmp: write_png(tmp, image))]
     if args.exr is not None:
         meta = {"brdfSource": material_id, "brdfLight": list(light)}
-        writes.append(("--exr", args.exr, lambda: write_exr(
-            args.exr, image, wavelengths=getattr(brdf, "wavelengths", None), metadata=meta)))
-    for flag, path, write in writes:
-        try:
-            write()
-        except (OSError, RuntimeError) as e:
-            raise UsageError(f"{flag}: cannot write {path}: {getattr(e, 'strerror', None) or e}") from None
+        outputs.append(("--exr", args.exr, lambda tmp: write_exr(
+            tmp, image, wavelengths=getattr(brdf, "wavelengths", None), metadata=meta)))
+    made = []
+    try:
+        for flag, path, write in outputs:
+            tmp = _temporary_name(path, "part")
+            made.append(tmp)
+            try:
+                write(tmp)
+            except (OSError, RuntimeError) as e:
+                raise UsageError(f"{flag}: cannot write {path}: {getattr(e, 'strerror', None) or e}") from None
+        for (flag, path, _), tmp in zip(outputs, made):
+            os.replace(tmp, path)
+    finally:
+        for tmp in made:
+            if os.path.exists(tmp):
+                os.remove(tmp)
+    for _, path, _ in outputs:
         print(f"wrote {path}", file=sys.stderr)
     return 0
 
