@@ -106,6 +106,17 @@ CASES: dict[str, tuple[Case, ...]] = {
         _c("phong", model="blinn-torrance-sparrow", distribution="phong", m=0.1, ks=0.8, kd=0.1, eta=1.5, k=0.0),
         _c("kd1-ks1-metal", model="blinn-torrance-sparrow", distribution="trowbridge-reitz", m=0.2, ks=1.0, kd=1.0, eta=1.5, k=100.0),
     ),
+    "sum": (
+        _c("lambert-two-ggx", model="sum",
+           terms=[{"model": "lambert", "albedo": [0.3, 0.2, 0.1]},
+                  {"model": "microfacet", "alpha": 0.08, "eta": 1.5, "k": 0.0},
+                  {"model": "microfacet", "alpha": 0.4, "eta": 1.5, "k": 0.0}],
+           scales=[1.0, [0.9, 0.8, 0.7], 0.5]),
+        _c("ward-aniso-beckmann", True, model="sum",
+           terms=[{"model": "ward", "rho_d": 0.2, "rho_s": 0.3, "alpha_x": 0.1, "alpha_y": 0.3},
+                  {"model": "cook-torrance", "ks": 1.0, "rho": 0.0, "m": [0.3], "weights": [1.0], "ior": "Cu"}],
+           scales=[1.0, 0.4]),
+    ),
     # data-driven representations (tabulate layer)
     "table": (
         _c("baked-ggx-0.3", model="table", shape=[32, 32, 64],
@@ -153,6 +164,14 @@ EXTREMES: dict[str, tuple[dict, ...]] = {
     "ashikhmin-shirley": (
         {"model": "ashikhmin-shirley", "rd": 0.0, "rs": 1.0, "nu": 1e6, "nv": 1e6},
         {"model": "ashikhmin-shirley", "rd": 1.0, "rs": 0.0, "nu": 0.0, "nv": 1e6},
+    ),
+    "sum": (
+        {"model": "sum", "terms": [{"model": "lambert", "albedo": 1.0},
+                                   {"model": "microfacet", "alpha": 1e-4, "eta": 1.0001, "k": 0.0}],
+         "scales": [1e6, 1e6]},
+        {"model": "sum", "terms": [{"model": "lambert", "albedo": 0.5},
+                                   {"model": "ward", "rho_d": 0.0, "rho_s": 1.0, "alpha_x": 1e-4, "alpha_y": 1.0}],
+         "scales": [0.0, [0.0, 1.0, 0.0]]},
     ),
     "table": (
         {"model": "table", "shape": [8, 8, 16], "source": {"model": "microfacet", "alpha": 1e-4, "eta": 1.0, "k": 0.0}},

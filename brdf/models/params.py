@@ -11,6 +11,7 @@ against it and ``models.list_models()`` publishes it. Kinds:
 * ``int``    -- one integer in [lo, hi]
 * ``ints``   -- a non-empty list of integers, each in [lo, hi]
 * ``spec``   -- a model spec (a JSON object, or its text; checked when it is built)
+* ``list``   -- a non-empty JSON list (its items checked by the model)
 
 :func:`check_spec` checks a whole spec against a model's parameters; the registry uses it
 for the model classes, and the layers that register factories for their specs.
@@ -107,6 +108,10 @@ class Param:
             if not isinstance(value, (dict, str)):
                 raise ValueError(f"{label}: expected a model spec (a JSON object), got {type(value).__name__}")
             return value
+        if self.kind == "list":
+            if not isinstance(value, (list, tuple)) or len(value) == 0:
+                raise ValueError(f"{label}: expected a non-empty list, got {type(value).__name__} {value!r}")
+            return list(value)
         raise AssertionError(f"unknown parameter kind {self.kind}")  # pragma: no cover
 
 

@@ -4,6 +4,10 @@ A spec is a JSON object ``{"model": NAME, ...parameters}``. Every model also acc
 ``"wavelengths": [nm, ...]`` (one output channel per wavelength, 360-830 nm); without it
 the output is linear sRGB (D65), 3 channels. Unknown models, unknown parameters, wrong
 types and out-of-range values raise ``ValueError`` naming the field.
+
+Keys in :data:`METADATA_KEYS` (``"fit"``: how a fitted spec was made, its measured error)
+are provenance stored beside the parameters: ``from_spec`` drops them, at every level
+(a table's ``source``, a sum's ``terms``), before the spec is checked and built.
 """
 
 from __future__ import annotations
@@ -21,6 +25,8 @@ _MODELS: dict[str, type] = {}
 _FACTORIES: dict[str, Callable[[dict], object]] = {}
 
 WAVELENGTH_RANGE = (360.0, 830.0)
+#: top-level keys of a spec that describe it rather than parameterise it; ignored when building
+METADATA_KEYS = ("fit",)
 
 
 def register(cls):
@@ -96,6 +102,8 @@ def parse_wavelengths(value) -> np.ndarray:
 def from_spec(spec):
     """Build a BRDF from a spec (dict or JSON string); raises ``ValueError`` if invalid."""
     spec = parse_spec(spec)
+    if any(key in spec for key in METADATA_KEYS):
+        spec = {key: value for key, value in spec.items() if key not in METADATA_KEYS}
     name = spec["model"]
     if not isinstance(name, str):
         raise ValueError(f"spec.model: expected a string, got {name!r}")

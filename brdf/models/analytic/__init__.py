@@ -8,3 +8,4 @@ from . import oren_nayar  # noqa: F401
 from . import microfacet  # noqa: F401
 from . import cook_torrance  # noqa: F401
 from . import blinn_torrance_sparrow  # noqa: F401
+from . import sum  # noqa: F401
