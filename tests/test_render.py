@@ -429,3 +429,22 @@ def test_cli_failed_exr_write_leaves_nothing_partial(tmp_path, capsys, monkeypat
     assert "--exr" in _one_line_error(capsys)
     assert exr.read_bytes() == b"old"
     assert os.listdir(tmp_path) == ["c.exr"]  # no PNG without its EXR, no temporary files
+
+
+def test_side_by_side_tool(tmp_path):
+    import importlib.util
+
+    path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "tools", "render_spheres.py")
+    spec = importlib.util.spec_from_file_location("render_spheres", path)
+    tool = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tool)
+    out = tmp_path / "pair.png"
+    assert tool.main(["copper-phong", "copper-cook-torrance", "--out", str(out), "--size", "16"]) == 0
+    picture = _decode_png(out.read_bytes())
+    assert picture.shape == (16, 16 + tool.GAP + 16, 3)
+    left = render.lit_sphere(models.from_spec(PHONG_COPPER), size=16)
+    right = render.lit_sphere(render.resolve("copper-cook-torrance")[1], size=16)
+    k = render.auto_exposure(np.concatenate([left, right], axis=1))
+    np.testing.assert_array_equal(picture[:, :16], render.to_display(left, exposure=k))
+    np.testing.assert_array_equal(picture[:, -16:], render.to_display(right, exposure=k))
+    assert np.all(picture[:, 16:16 + tool.GAP] == 128)
