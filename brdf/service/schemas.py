@@ -14,6 +14,9 @@ MaterialId = Annotated[str, Field(pattern=ID_PATTERN, min_length=1, max_length=I
                                   description=f"1 to {ID_MAX_LENGTH} of A-Z a-z 0-9 . _ -, not only dots")]
 Operation = Literal["eval", "sample", "pdf"]
 Wavelength = Annotated[float, Field(ge=360.0, le=830.0, description="nm")]
+MaxError = Annotated[float, Field(gt=0.0, lt=1.0, description="budget of the error E (projected relative RMSE of "
+                                                               "luminance), in the open interval (0, 1)")]
+Optimize = Literal["eval", "sample", "memory"]
 
 
 class _Strict(BaseModel):
@@ -86,6 +89,9 @@ class MaterialDetail(MaterialSummary):
     active_spec: dict[str, Any] | None = None
     origin: str
     statistics: dict[str, Any]
+    choice: dict[str, Any] | None = Field(None, description="for an \"auto\" spec, what was chosen within its "
+                                          "max_error: representation, shape, E and its upper bound, confidence, "
+                                          "bytes, expected rate, and every candidate considered")
 
 
 class SceneRequest(_Strict):
@@ -96,6 +102,30 @@ class SceneRequest(_Strict):
     channels: Literal["rgb"] | Annotated[list[Wavelength], Field(min_length=1, max_length=MAX_SCENE_WAVELENGTHS)] = Field(
         "rgb", description="\"rgb\": each material's own channels; or one channel per wavelength (nm), at most "
                            f"{MAX_SCENE_WAVELENGTHS}, answered by derived materials where they differ from a material's own")
+    max_error: MaxError | None = Field(None, description="answer every material in the cheapest representation whose "
+                                       "E is shown within this budget (95 % confidence), as a derived material "
+                                       "<id>.auto-<hash>; none: each material as it is")
+    budgets: dict[MaterialId, MaxError] = Field(default_factory=dict, description="max_error per material named in "
+                                                "materials, overriding the scene's")
+    optimize: Optimize = Field("eval", description="the cost the budgeted choice minimises: eval or sample rate, "
+                                                   "or memory")
+
+
+class SceneChoice(BaseModel):
+    representation: str = Field(description="table, adaptive, analytic or exact")
+    shape: list[int] | None = None
+    interpolation: str | None = None
+    fit_model: str | None = None
+    error: float = Field(description="E measured on pairs independent of the build")
+    error_upper: float = Field(description="one-sided upper confidence bound of E")
+    confidence: float
+    max_error: float
+    optimize: str
+    bytes: int
+    rate_M_per_s: dict[str, float] = Field(description="expected eval and sample rates (the cost model)")
+    fallback: bool = Field(description="nothing cheaper was shown within the budget: the exact source answers")
+    cached: bool = Field(description="the choice was read from the store of choices (nothing measured)")
+    note: str
 
 
 class SceneMaterial(BaseModel):
@@ -108,7 +138,9 @@ class SceneMaterial(BaseModel):
     needs: list[str]
     load_seconds: float = Field(description="building the BRDF (0 if it was loaded already)")
     prepare_seconds: float = Field(description="building what the needs use (sampling structures)")
+    choose_seconds: float = Field(0.0, description="choosing the representation within the budget (0 without one)")
     memory_bytes: int
+    choice: SceneChoice | None = Field(None, description="with a budget: what was chosen")
 
 
 class SceneResponse(BaseModel):

@@ -191,33 +191,36 @@ class Catalog:
                 raise
         return True
 
-    def derive(self, material_id: str, wavelengths) -> str:
+    def derive(self, material_id: str, wavelengths, budget: dict | None = None) -> str:
         """The id answering ``material_id`` with one channel per wavelength, without changing
         what ``material_id`` answers: itself when its channels are these already (or
         ``wavelengths`` is ``None``), else a derived material (:mod:`.scenes`), made on first
         use. A derived id names its base material's spec, so naming one derives from its base.
+        A ``budget`` ({"max_error", "optimize"}) always gets a derived material (:mod:`.scenes`).
 
         Raises ``DerivedMaterialTooLarge`` when the derived material would hold more than the
         cache budget (estimated from the built base, per channel), ``Conflict`` when a
         catalog material has the derived id.
         """
         named = self.entry(material_id)  # a derived id another worker prepared is read here
-        if wavelengths is None:
+        if wavelengths is None and budget is None:
             return material_id
         held = self.derived.get(material_id)
         base = self.entry(held[1]) if held is not None else named
-        if scenes.spec_wavelengths(base.active_spec or base.spec) == [float(w) for w in wavelengths]:
+        own = wavelengths is None or scenes.spec_wavelengths(base.active_spec or base.spec) == [
+            float(w) for w in wavelengths]
+        if own and budget is None:
             return base.id
         base_channels = max(int(self.brdf(base.id).channels), 1)
-        estimate = base.nbytes * len(wavelengths) / base_channels
+        estimate = 0 if own else base.nbytes * len(wavelengths) / base_channels
         if estimate > self.cache.budget_bytes:
             raise scenes.DerivedMaterialTooLarge(
                 f"material {base.id!r} with {len(wavelengths)} wavelengths would hold about {estimate / 2**20:.0f} MiB, "
                 f"more than the cache budget of {self.cache.budget_bytes / 2**20:.0f} MiB (BRDF_CACHE_MB)")
-        name = scenes.derived_id(base.id, base.spec, wavelengths)
+        name = scenes.derived_id(base.id, base.spec, wavelengths, budget)
         if name in self._entries or (self.store is not None and self.store.exists(name)):
             raise Conflict(f"material {name!r} exists in the catalog: cannot derive {base.id!r} under that id")
-        entry, forgotten = self.derived.add(base, wavelengths)
+        entry, forgotten = self.derived.add(base, wavelengths, budget=budget)
         for old in forgotten:
             self.cache.drop(old)
         return entry.id
@@ -245,22 +248,22 @@ class Catalog:
         found = self.derived.read(material_id)
         if found is None:
             return None
-        base_id, wavelengths = found
+        base_id, wavelengths, budget = found
         try:
             base = self.entry(base_id)
         except MaterialNotFound:
             return None
-        if scenes.derived_id(base.id, base.spec, wavelengths) != material_id:
+        if scenes.derived_id(base.id, base.spec, wavelengths, budget) != material_id:
             return None
-        entry, forgotten = self.derived.add(base, wavelengths, share=False)
+        entry, forgotten = self.derived.add(base, wavelengths, share=False, budget=budget)
         for old in forgotten:
             self.cache.drop(old)
         return entry
 
-    def prepare_scene(self, ids, needs, wavelengths=None, in_place: bool = False) -> dict:
+    def prepare_scene(self, ids, needs, wavelengths=None, in_place: bool = False, budgets=None) -> dict:
         """:func:`brdf.service.catalog.scenes.prepare_scene` on this catalog (``in_place``:
-        set the materials' own channels, for start-up scenes only)."""
-        return scenes.prepare_scene(self, ids, needs, wavelengths, in_place)
+        set the materials' own channels, for start-up scenes only; ``budgets``: per id)."""
+        return scenes.prepare_scene(self, ids, needs, wavelengths, in_place, budgets)
 
     # -- writes ---------------------------------------------------------------------
     def add(self, material_id: str, spec: dict, description: str = "", origin: str = "api",

@@ -30,6 +30,17 @@ oldest removed), so a derived id prepared by one worker answers on every worker.
 reading a record recomputes the id from the base's current spec and ignores a record that
 does not match it.
 
+A scene with an error budget (``max_error``, scene-wide or per material, and ``optimize``)
+gets derived materials the same way, whose spec is ``{"model": "auto", "source": <the
+base's spec, with the scene's wavelengths if any>, "max_error": x, "optimize": o}``
+(:mod:`brdf.tabulate.choose`), under ids ``<id>.auto-<h>`` (or ``<id>.nm<C>.auto-<h>``
+with wavelengths), the hash also covering the budget and ``optimize``. The choice is made
+once (measured on independent pairs, at 95 % confidence) and stored in the ``choices``
+folder of the data folder, so a second start of the same scene builds only the chosen
+representation, and a scene prepared again in the same worker builds nothing. With a
+data folder (``BRDF_DATA_DIR``) that folder is the chooser's for every material this
+worker resolves (an ``auto`` material created over the API too).
+
 A start-up scene (``BRDF_SCENE``) is the operator's configuration: it sets the catalog
 materials' own channels (``in_place``), so ``gold`` itself answers with its wavelengths.
 """
@@ -46,6 +57,8 @@ import time
 from collections import OrderedDict
 from pathlib import Path
 
+from brdf.tabulate import choose
+
 from .. import compute
 from ..codec import BatchTooLarge
 from .entries import Conflict, Entry
@@ -57,7 +70,7 @@ MAX_SCENE_WAVELENGTHS = 64
 #: derived materials one worker remembers (least recently prepared forgotten first)
 MAX_DERIVED = 1024
 _HASH_DIGITS = 12
-DERIVED_PATTERN = rf"\.nm[0-9]{{1,3}}-[0-9a-f]{{{_HASH_DIGITS}}}"
+DERIVED_PATTERN = rf"(?:\.nm[0-9]{{1,3}}(?:\.auto)?|\.auto)-[0-9a-f]{{{_HASH_DIGITS}}}"
 _DERIVED_RE = re.compile(DERIVED_PATTERN + r"\Z")
 _ID_MAX = 64
 #: a temporary record older than this (seconds) was left by a killed worker
@@ -70,12 +83,33 @@ class DerivedMaterialTooLarge(BatchTooLarge):
     like every request over a size limit)."""
 
 
-def derived_id(base_id: str, base_spec: dict, wavelengths) -> str:
-    """The id of ``base_id`` (with spec ``base_spec``) answering one channel per wavelength."""
-    key = json.dumps([base_id, base_spec, [float(w) for w in wavelengths]], sort_keys=True,
-                     separators=(",", ":"))
-    suffix = f".nm{len(wavelengths)}-{hashlib.sha256(key.encode()).hexdigest()[:_HASH_DIGITS]}"
+def derived_id(base_id: str, base_spec: dict, wavelengths, budget: dict | None = None) -> str:
+    """The id of ``base_id`` (with spec ``base_spec``) answering one channel per wavelength
+    (``None``: its own channels) and, with a ``budget`` ({"max_error", "optimize"}), in the
+    representation chosen for it."""
+    w = None if wavelengths is None else [float(x) for x in wavelengths]
+    key = json.dumps([base_id, base_spec, w] + ([] if budget is None else [check_budget(budget)]),
+                     sort_keys=True, separators=(",", ":"))
+    digest = hashlib.sha256(key.encode()).hexdigest()[:_HASH_DIGITS]
+    suffix = ("" if w is None else f".nm{len(w)}") + ("" if budget is None else ".auto") + f"-{digest}"
     return base_id[:_ID_MAX - len(suffix)] + suffix
+
+
+def check_budget(budget: dict) -> dict:
+    """``{"max_error": x, "optimize": o}`` checked (``ValueError`` as for an auto spec)."""
+    request = choose.check_auto_spec({"model": "auto", "source": {"model": "lambert"}, **budget})
+    return {"max_error": request["max_error"], "optimize": request["optimize"]}
+
+
+def budget_spec(spec: dict, budget: dict | None) -> dict:
+    """The spec answering ``spec`` within ``budget`` (an auto spec; one already auto gets
+    the scene's budget instead of its own); ``spec`` itself without a budget."""
+    if budget is None:
+        return spec
+    budget = check_budget(budget)
+    if spec.get("model") == "auto":
+        return {**spec, **budget}
+    return {"model": "auto", "source": spec, **budget}
 
 
 def is_derived_id(material_id: str) -> bool:
@@ -112,22 +146,30 @@ class DerivedMaterials:
     def __init__(self, limit: int = MAX_DERIVED, folder: Path | None = None):
         self.limit = limit
         self.folder = None if folder is None else Path(folder)
+        if self.folder is not None:  # the data folder's choices serve every worker using it
+            choose.set_default_cache_dir(self.choices)
         self._items: OrderedDict[str, tuple[Entry, str, dict]] = OrderedDict()
         self._lock = threading.Lock()
 
     def __len__(self) -> int:
         return len(self._items)
 
+    @property
+    def choices(self) -> Path | None:
+        """The folder of stored choices beside the records (``None`` without a data folder)."""
+        return None if self.folder is None else self.folder.parent / "choices"
+
     def get(self, material_id: str) -> tuple[Entry, str, dict] | None:
         with self._lock:
             return self._items.get(material_id)
 
-    def add(self, base: Entry, wavelengths, share: bool = True) -> tuple[Entry, list[Entry]]:
-        """The derived entry of ``base`` for ``wavelengths`` (the one held, if any) and the
-        entries forgotten to stay within the limit (to be unloaded by the caller);
-        ``share``: write (or refresh) its record for the other workers."""
-        material_id = derived_id(base.id, base.spec, wavelengths)
-        spec = with_wavelengths(base.spec, wavelengths)
+    def add(self, base: Entry, wavelengths, share: bool = True,
+            budget: dict | None = None) -> tuple[Entry, list[Entry]]:
+        """The derived entry of ``base`` for ``wavelengths`` and ``budget`` (the one held, if
+        any) and the entries forgotten to stay within the limit (to be unloaded by the
+        caller); ``share``: write (or refresh) its record for the other workers."""
+        material_id = derived_id(base.id, base.spec, wavelengths, budget)
+        spec = budget_spec(with_wavelengths(base.spec, wavelengths), budget)
         forgotten = []
         with self._lock:
             held = self._items.get(material_id)
@@ -137,21 +179,26 @@ class DerivedMaterials:
                 self._items.move_to_end(material_id)
                 entry = held[0]
             else:
-                description = f"{base.id} with {len(wavelengths)} wavelengths (a scene's derived material)"
+                description = " ".join(
+                    [base.id] + ([] if wavelengths is None else [f"with {len(wavelengths)} wavelengths"])
+                    + ([] if budget is None else [f"within E {check_budget(budget)['max_error']:g}, optimized for "
+                                                  f"{check_budget(budget)['optimize']}"])
+                    + ["(a scene's derived material)"])
                 entry = Entry(material_id, spec, description, "scene")
                 self._items[material_id] = (entry, base.id, base.spec)
                 while len(self._items) > self.limit:
                     forgotten.append(self._items.popitem(last=False)[1][0])
         if share and self.folder is not None:
-            self._write(material_id, base.id, wavelengths)
+            self._write(material_id, base.id, wavelengths, budget)
         return entry, forgotten
 
     # -- records shared through the data folder -----------------------------------------
     def _record(self, material_id: str) -> Path:
         return self.folder / (hashlib.sha256(material_id.encode()).hexdigest()[:40] + ".json")
 
-    def read(self, material_id: str) -> tuple[str, list[float]] | None:
-        """(base id, wavelengths) of the shared record of a derived id, if a worker wrote one."""
+    def read(self, material_id: str) -> tuple[str, list[float] | None, dict | None] | None:
+        """(base id, wavelengths, budget) of the shared record of a derived id, if a worker
+        wrote one."""
         if self.folder is None or not is_derived_id(material_id):
             return None
         try:
@@ -160,13 +207,22 @@ class DerivedMaterials:
             return None
         if not isinstance(rec, dict) or rec.get("id") != material_id or not isinstance(rec.get("base"), str):
             return None
-        w = rec.get("wavelengths")
+        w, budget = rec.get("wavelengths"), rec.get("budget")
+        if budget is not None:
+            try:
+                budget = check_budget(budget) if isinstance(budget, dict) else None
+            except ValueError:
+                return None
+            if budget is None:
+                return None
+        if w is None and budget is not None:
+            return rec["base"], None, budget
         if (not isinstance(w, list) or not 1 <= len(w) <= MAX_SCENE_WAVELENGTHS
                 or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in w)):
             return None
-        return rec["base"], [float(x) for x in w]
+        return rec["base"], [float(x) for x in w], budget
 
-    def _write(self, material_id: str, base_id: str, wavelengths) -> None:
+    def _write(self, material_id: str, base_id: str, wavelengths, budget: dict | None = None) -> None:
         """Write the record atomically (a reader sees all of it or none), or refresh its
         time if it exists; keep at most ``limit`` records. A failure is logged: the derived
         material still answers on this worker."""
@@ -179,7 +235,11 @@ class DerivedMaterials:
             tmp = self.folder / f".{path.stem}.{os.getpid()}.{threading.get_ident()}.tmp"
             fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
             with os.fdopen(fd, "w", encoding="utf-8") as f:
-                json.dump({"id": material_id, "base": base_id, "wavelengths": [float(w) for w in wavelengths]}, f)
+                record = {"id": material_id, "base": base_id,
+                          "wavelengths": None if wavelengths is None else [float(w) for w in wavelengths]}
+                if budget is not None:
+                    record["budget"] = check_budget(budget)
+                json.dump(record, f)
             os.replace(tmp, path)
             self._trim()
         except OSError as e:
@@ -213,11 +273,19 @@ class DerivedMaterials:
             return [k for k, (_, b, _) in self._items.items() if b == base_id]
 
 
-def prepare_scene(catalog, ids, needs, wavelengths=None, in_place: bool = False) -> dict:
+def prepare_scene(catalog, ids, needs, wavelengths=None, in_place: bool = False, budgets=None,
+                  cache_dir=None) -> dict:
     """Build the named materials of ``catalog`` with ``wavelengths`` channels (``None``: their
     own) and what ``needs`` uses of them (:func:`brdf.service.compute.prepare`); report the
-    id answering each (a derived one where the channels differ; the named one with
-    ``in_place``, which sets the catalog material's own channels), time and memory.
+    id answering each (a derived one where the channels differ or a budget is given; the
+    named one with ``in_place``, which sets the catalog material's own channels), time and
+    memory.
+
+    ``budgets``: ``{id: {"max_error": x, "optimize": o}}`` for the materials to answer in
+    the representation chosen within that budget (:mod:`brdf.tabulate.choose`; always a
+    derived material), their choices stored in ``cache_dir`` (default: the data folder's
+    ``choices``, else the chooser's default); the report says per material what was
+    chosen, its E and bytes, and the time spent choosing.
 
     Every id is looked up before any work starts (``MaterialNotFound``).
     """
@@ -225,25 +293,41 @@ def prepare_scene(catalog, ids, needs, wavelengths=None, in_place: bool = False)
     if wavelengths is not None and len(wavelengths) > MAX_SCENE_WAVELENGTHS:
         raise ValueError(f"channels: {len(wavelengths)} wavelengths; a scene may ask for at most "
                          f"{MAX_SCENE_WAVELENGTHS}")
+    budgets = {k: check_budget(v) for k, v in (budgets or {}).items()}
+    unnamed = sorted(set(budgets) - set(ids))
+    if unnamed:
+        raise ValueError(f"budgets: for materials the scene does not name: {unnamed}")
     for material_id in ids:
         catalog.entry(material_id)
+    if cache_dir is None:
+        cache_dir = catalog.derived.choices
     t0 = time.perf_counter()
     reports = []
     for material_id in ids:
         t1 = time.perf_counter()
-        if in_place:
+        budget = budgets.get(material_id)
+        choice, keep, choose_s = None, None, 0.0
+        if budget is not None:
+            answering = catalog.derive(material_id, wavelengths, budget)
+            t2 = time.perf_counter()
+            # the chosen representation is kept while the catalog builds it (a bake is shared)
+            record, keep = choose.choice_and_representation(catalog.entry(answering).spec, cache_dir)
+            choose_s = time.perf_counter() - t2
+            choice = choose.summary(record)
+        elif in_place:
             catalog.set_wavelengths(material_id, wavelengths)
             answering = material_id
         else:
             answering = catalog.derive(material_id, wavelengths)
         brdf = catalog.brdf(answering)
-        load_s = time.perf_counter() - t1
+        del keep
+        load_s = time.perf_counter() - t1 - choose_s
         prepare_s = compute.prepare(brdf, needs)
         entry = catalog.entry(answering)
         catalog.cache.hold(entry)  # what the preparation built counts against the budget
         reports.append({"id": answering, "base": material_id, "derived": answering != material_id,
                         "channels": int(brdf.channels), "needs": list(needs),
                         "load_seconds": load_s, "prepare_seconds": prepare_s,
-                        "memory_bytes": entry.held_bytes})
+                        "choose_seconds": choose_s, "memory_bytes": entry.held_bytes, "choice": choice})
     return {"materials": reports, "seconds": time.perf_counter() - t0,
             "memory_bytes": catalog.cache.nbytes(), "loaded": catalog.cache.ids()}

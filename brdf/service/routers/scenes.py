@@ -22,6 +22,15 @@ def scene_wavelengths(scene: SceneRequest):
     return None if scene.channels == "rgb" else list(scene.channels)
 
 
+def scene_budgets(scene: SceneRequest) -> dict:
+    """{id: {"max_error", "optimize"}} of the materials with a budget (the scene's or their own)."""
+    out = {m: {"max_error": x, "optimize": scene.optimize} for m, x in scene.budgets.items()}
+    if scene.max_error is not None:
+        for m in scene.materials:
+            out.setdefault(m, {"max_error": scene.max_error, "optimize": scene.optimize})
+    return out
+
+
 @router.post("/scenes", summary="load the named materials and build what the needs use; other channels "
              "(wavelengths) get derived materials <id>.nm<C>-<hash>, named in the answer",
              responses={**NOT_FOUND, **BAD_INPUT,
@@ -36,6 +45,12 @@ async def prepare_scene(scene: SceneRequest, catalog: Catalog = Depends(get_cata
     built from the material's spec with those wavelengths and evicted from memory like any
     other; query it by the ``id`` the answer gives for each material. ``"rgb"`` (the
     default) keeps each material's own channels.
+
+    ``max_error`` (and per material ``budgets``) answers each material in the cheapest
+    representation (by ``optimize``) whose error E is shown within the budget at 95 %
+    confidence, as a derived material ``<id>.auto-<hash>``; the answer says per material
+    what was chosen (``choice``), and the choice is stored so that the same scene started
+    again measures and bakes nothing but the chosen representation.
     """
     return await run_in_threadpool(catalog.prepare_scene, scene.materials, scene.needs,
-                                   scene_wavelengths(scene))
+                                   scene_wavelengths(scene), budgets=scene_budgets(scene))
