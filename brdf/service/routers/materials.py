@@ -6,7 +6,8 @@ refused with a JSON ``detail`` naming the upload: 422 for a file that is not a v
 material, 413 for one that asks for more than a reader's limit (channels, decoded bytes,
 initialisers), 507 past the data quota (``BRDF_DATA_MAX_MB``), 503 with Retry-After when
 every check slot stays busy. Answers never show a server path: a material's spec shows its
-upload as ``{"file": {"name", "format", "bytes", "channels"}}``.
+upload as ``{"file": {"name", "format", "bytes", "channels"}}``. A material whose spec is
+``"auto"`` (chosen by error budget, :mod:`brdf.tabulate.choose`) shows its ``choice``.
 """
 
 from __future__ import annotations
@@ -16,9 +17,11 @@ from starlette.concurrency import run_in_threadpool
 from starlette.datastructures import UploadFile
 from starlette.requests import Request as StarletteRequest
 
+from brdf.tabulate import choose
 from brdf.tabulate.limits import LimitExceeded
 
 from .. import uploads
+from ..catalog.materials import public_spec
 from ..catalog import DESCRIPTION_MAX_LENGTH, ID_MAX_LENGTH, ID_PATTERN, Catalog, check_description, check_id
 from ..deps import get_catalog, get_settings, media_type, read_body, require_writer
 from ..schemas import Error, MaterialCreate, MaterialDetail, MaterialSummary
@@ -53,7 +56,16 @@ async def list_materials(catalog: Catalog = Depends(get_catalog)) -> list[Materi
             responses={**NOT_FOUND, **BAD_INPUT})
 async def get_material(material_id: str = MaterialPath, catalog: Catalog = Depends(get_catalog)) -> MaterialDetail:
     catalog.entry(material_id)
-    return await run_in_threadpool(catalog.details, material_id)
+    return await run_in_threadpool(_details, catalog, material_id)
+
+
+def _details(catalog: Catalog, material_id: str) -> dict:
+    """The catalog's details, with what an auto spec chose (``choice``, else ``None``)."""
+    details = catalog.details(material_id)
+    choice = choose.describe(catalog.brdf(material_id))
+    if choice is not None:  # its specs name files as the material's own spec does, by no path
+        choice = public_spec(choice, catalog.file_names(catalog.entry(material_id)))
+    return {**details, "choice": choice}
 
 
 @router.post("", status_code=201, summary="create a material from a spec (JSON) or a file (multipart)",
