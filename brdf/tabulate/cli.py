@@ -388,3 +388,6 @@ def add_commands(sub: argparse._SubParsersAction, resolver: Resolver | None = No
     from .ladder import add_command as add_tradeoff
 
     add_tradeoff(sub)
+    from .stress import add_command as add_stress
+
+    add_stress(sub)
