@@ -34,6 +34,8 @@ TABLE_PARAMS = (
     Param("source", "spec", "spec of the BRDF to bake (instead of path)", optional=True),
     Param("shape", "ints", "[n_theta_h, n_theta_d, n_phi_d] of a bake", "", 1, MAX_BINS, list(MERL_SHAPE)),
     Param("theta_h", "choice", "theta_h mapping of a bake", default="sqrt", choices=MAPPINGS),
+    Param("max_error", "float", "error target in (0, 1) of an adaptive bake: shape and theta_h are "
+          "searched (instead of shape and theta_h)", "", 0.0, 1.0, optional=True),
     Param("interpolation", "choice", "lookup between bin centres", default="linear", choices=INTERPOLATIONS),
     Param("weighting", "choice", "bin weights of the linear lookup: 'cos' weights each neighbour by "
           "cos theta_i cos theta_o of its centre, 'none' is plain multilinear", default="cos",
@@ -51,7 +53,7 @@ def table_from_spec(spec: dict) -> HalfAngleTable:
     if ("path" in spec) == ("source" in spec):
         raise ValueError("table.path: give exactly one of 'path' (a file) or 'source' (a spec to bake)")
     if "path" in spec:
-        for key in ("shape", "theta_h"):
+        for key in ("shape", "theta_h", "max_error"):
             if key in spec:
                 raise ValueError(f"table.{key}: only with 'source' (a file has its own grid)")
         path = values["path"]
@@ -60,20 +62,30 @@ def table_from_spec(spec: dict) -> HalfAngleTable:
         except FileNotFoundError:
             raise ValueError(f"table.path: {path}: no such file") from None
         return table if weighting == "cos" else table.with_interpolation(interpolation, weighting)
+    max_error = values.get("max_error")
+    if max_error is not None:
+        from .tables.adaptive import adaptive_bake, check_target
+
+        max_error = check_target(max_error, "table.max_error")
+        for key in ("shape", "theta_h"):
+            if key in spec:
+                raise ValueError(f"table.{key}: not with 'max_error' (the search chooses the grid)")
     shape = check_shape(values["shape"], "table.shape")
     theta_h = values["theta_h"]
     source = models.registry.parse_spec(values["source"])
-    key = json.dumps({"source": source, "shape": shape, "theta_h": theta_h}, sort_keys=True)
+    grid = {"max_error": max_error} if max_error is not None else {"shape": shape, "theta_h": theta_h}
+    key = json.dumps({"source": source, **grid}, sort_keys=True)
     with _bakes_lock:
         table = _bakes.get(key)
     if table is None:
-        table = bake(source, shape=shape, theta_h=theta_h)
+        table = (adaptive_bake(source, max_error) if max_error is not None
+                 else bake(source, shape=shape, theta_h=theta_h))
         with _bakes_lock:
             table = _bakes.setdefault(key, table)  # another thread's bake of the same, if first
     out = table.with_interpolation(interpolation, weighting)
     out.baked_from = table  # keeps the bake (shared values) alive, and findable, while ``out`` lives
-    out.spec = {"model": "table", "source": source, "shape": list(shape), "theta_h": theta_h,
-                "interpolation": interpolation}
+    out.spec = {"model": "table", "source": source, **({"max_error": max_error} if max_error is not None else
+                {"shape": list(shape), "theta_h": theta_h}), "interpolation": interpolation}
     if weighting != "cos":
         out.spec["weighting"] = weighting
     return out

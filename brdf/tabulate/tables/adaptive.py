@@ -102,12 +102,13 @@ class AdaptiveResult:
         return d
 
 
-def _check_target(max_error) -> float:
+def check_target(max_error, label: str = "max_error") -> float:
+    """A validated error target: a number in the open interval (0, 1)."""
     if isinstance(max_error, bool) or not isinstance(max_error, (int, float, np.integer, np.floating)):
-        raise ValueError(f"max_error: expected a number in (0, 1), got {max_error!r}")
+        raise ValueError(f"{label}: expected a number in (0, 1), got {max_error!r}")
     x = float(max_error)
     if not (0.0 < x < 1.0):  # also NaN
-        raise ValueError(f"max_error: {max_error} is outside (0, 1)")
+        raise ValueError(f"{label}: {max_error} is outside (0, 1)")
     return x
 
 
@@ -167,7 +168,7 @@ def adaptive_bake(source, max_error: float, pairs: int = 1 << 20, seed: int = 0,
         ``max_error`` outside (0, 1), bad bin limits, or a target that ``max_bins`` on every
         axis does not reach (the message gives the best E reached).
     """
-    target = _check_target(max_error)
+    target = check_target(max_error)
     min_bins, max_bins = int(min_bins), int(max_bins)
     if not (2 <= min_bins <= max_bins <= MAX_AXIS_BINS):
         raise ValueError(f"bins per axis: need 2 <= min_bins <= max_bins <= {MAX_AXIS_BINS}, "
