@@ -83,6 +83,9 @@ TABLE_SHAPES = ((16, 16, 32), (32, 32, 64), (45, 45, 90), (90, 90, 180))
 TABLE_LOOKUPS = ("nearest", "linear")
 #: hidden layer widths of the neural rungs
 NEURAL_SIZES = ((8, 8), (21, 21), (64, 64))
+#: epochs of the neural rungs: half of the default fit's (:data:`brdf.tabulate.neural.fit.EPOCHS`),
+#: so that three fits keep a material's ladder within the issue's 10 minutes on 2 cores
+NEURAL_EPOCHS = 40
 #: error targets of the adaptive-table rungs
 ADAPTIVE_TARGETS = (0.01, 0.001)
 #: (model, lobes) of the analytic-fit rungs of measured materials
@@ -254,9 +257,9 @@ def _build_table(ctx: BuildContext, shape, interpolation: str) -> BRDF:
 
 
 def _neural_settings(quick: bool) -> dict:
-    from .neural.fit import EPOCHS, SAMPLES
+    from .neural.fit import SAMPLES
 
-    return {"epochs": 3, "samples": 1 << 15} if quick else {"epochs": EPOCHS, "samples": SAMPLES}
+    return {"epochs": 3, "samples": 1 << 15} if quick else {"epochs": NEURAL_EPOCHS, "samples": SAMPLES}
 
 
 def _build_neural(ctx: BuildContext, hidden, epochs=None, samples=None) -> BRDF:
@@ -692,12 +695,18 @@ def _measured(result: LadderResult):
 def pareto_front(result: LadderResult) -> list[int]:
     """Indices of the rungs on the Pareto front of (time per eval query, E): those that no
     other rung matches or beats in both and beats in one; ordered from fastest to most exact."""
-    pts = [(i, 1.0 / r.eval_rate, r.error) for i, r in _measured(result)]
+    pts = sorted(((1.0 / r.eval_rate, r.error, i) for i, r in _measured(result)))
     front = []
-    for i, t, e in sorted(pts, key=lambda p: (p[1], p[2])):
-        if not front or e < front[-1][2]:
-            front.append((i, t, e))
-    return [i for i, _, _ in front]
+    best_e, best_t = math.inf, math.inf  # the lowest E so far, and the first (fastest) time with it
+    for t, e, i in pts:
+        # everything before (t, e) in this order is at least as fast: it dominates (t, e) unless
+        # it is slower-or-equal in E, or the same point
+        if e < best_e:
+            best_e, best_t = e, t
+            front.append(i)
+        elif e == best_e and t == best_t:
+            front.append(i)
+    return front
 
 
 def fastest_within(result: LadderResult, max_error: float) -> RungResult | None:
@@ -925,20 +934,24 @@ def _catalog_spec(material_id: str):
 
 def resolve_sources(sources) -> list[tuple[str, object]]:
     """(id, spec or table path) of each SOURCE: a material ``.json`` (one or a list), a table
-    file, a material id of the registered resolvers (:func:`brdf.tabulate.cli.resolve_id`) or of
-    the built-in catalog. ``ValueError`` for a bad one."""
+    file, a material id of the registered resolvers (:func:`brdf.tabulate.cli.resolve_id`, as
+    ``brdf bake`` and ``brdf fit`` read it: ``chrome`` is the shipped fit of MERL's chrome) or,
+    failing those, of the service's built-in catalog (``copper-cook-torrance``,
+    ``merl-chrome``, ...). ``ValueError`` for a bad one."""
     from . import cli
 
     out = []
     for source in sources:
-        ext = os.path.splitext(source)[1].lower()
-        if ext not in (".json", ".binary", ".exr"):
-            spec = _catalog_spec(source)
-            if spec is not None:
-                out.append((source, spec))
-                continue
-        for job in cli.expand_source(source):
-            out.append((job.id, job.path if job.path is not None else job.spec))
+        try:
+            jobs = cli.expand_source(source)
+        except ValueError:
+            spec = None if os.path.splitext(source)[1].lower() in (".json", ".binary", ".exr") \
+                else _catalog_spec(source)
+            if spec is None:
+                raise
+            out.append((source, spec))
+            continue
+        out += [(job.id, job.path if job.path is not None else job.spec) for job in jobs]
     ids = [i for i, _ in out]
     dup = next((i for i in ids if ids.count(i) > 1), None)
     if dup is not None:
