@@ -5,6 +5,7 @@ input exit with status 2 and a one-line message (:class:`UsageError`).
 
     brdf bake SOURCE... --out DIR [--format exr|merl] [--shape NH,ND,NP]
               [--theta-h sqrt|linear] [--shard I/N] [--jobs N] [--force]
+    brdf bake SOURCE... --out DIR --max-error E ...   (adaptive: the grid is searched)
     brdf info FILE
     brdf fit SOURCE -o OUT.onnx [--hidden 21,21] [--epochs N] [--samples N] [--seed S]
 
@@ -129,6 +130,24 @@ def parse_shape(text: str) -> tuple[int, int, int]:
         raise UsageError(f"--shape: expected three positive integers NH,ND,NP, got {text!r}") from None
 
 
+def parse_max_error(text, shape, theta_h, fmt):
+    """--max-error as a float in (0, 1), or None; not with --shape, --theta-h or MERL output."""
+    if text is None:
+        return None
+    from .tables.adaptive import check_target
+
+    for given, flag in ((shape, "--shape"), (theta_h, "--theta-h")):
+        if given is not None:
+            raise UsageError(f"--max-error: not with {flag} (the search chooses the grid)")
+    if fmt == "merl":
+        raise UsageError("--max-error: --format merl holds only 90,90,180 tables; use exr")
+    try:
+        return check_target(float(text), "--max-error")
+    except ValueError as e:
+        raise UsageError(f"--max-error: expected a number in (0, 1), got {text!r}" if "could not" in str(e)
+                         else str(e)) from None
+
+
 def parse_shard(text: str | None) -> tuple[int, int]:
     if text is None:
         return 0, 1
@@ -146,8 +165,8 @@ def output_path(out_dir: str, job: Job, fmt: str) -> str:
     return os.path.join(out_dir, job.id + EXTENSIONS[fmt])
 
 
-def is_complete(path: str, fmt: str, shape, theta_h: str) -> bool:
-    """Whether ``path`` is already a readable output of the requested grid."""
+def is_complete(path: str, fmt: str, shape, theta_h: str, max_error=None) -> bool:
+    """Whether ``path`` is already a readable output of the requested grid (or target)."""
     if not os.path.isfile(path):
         return False
     try:
@@ -155,6 +174,8 @@ def is_complete(path: str, fmt: str, shape, theta_h: str) -> bool:
             from .tables.exr import read_header
 
             info = read_header(path)
+            if max_error is not None:
+                return (info.get("brdfErrorInfo") or {}).get("adaptive", {}).get("max_error") == max_error
             return info["shape"] == tuple(shape) and info["theta_h"] == theta_h
         from .tables.merl import HEADER_BYTES, _dims_from_header
 
@@ -165,7 +186,7 @@ def is_complete(path: str, fmt: str, shape, theta_h: str) -> bool:
         return False
 
 
-def bake_job(job: Job, out_dir: str, fmt: str, shape, theta_h: str) -> str:
+def bake_job(job: Job, out_dir: str, fmt: str, shape, theta_h: str, max_error=None) -> str:
     """Make one output atomically; returns its path."""
     from brdf import models
 
@@ -174,7 +195,12 @@ def bake_job(job: Job, out_dir: str, fmt: str, shape, theta_h: str) -> str:
     from .tables.io import load
 
     source = load(job.path) if job.path is not None else models.from_spec(job.spec)
-    table = bake(source, shape=shape, theta_h=theta_h)
+    if max_error is not None:
+        from .tables.adaptive import adaptive_bake
+
+        table = adaptive_bake(source, max_error)
+    else:
+        table = bake(source, shape=shape, theta_h=theta_h)
     final = output_path(out_dir, job, fmt)
     tmp = os.path.join(out_dir, f".{job.id}.{os.getpid()}.tmp{EXTENSIONS[fmt]}")
     try:
@@ -187,9 +213,9 @@ def bake_job(job: Job, out_dir: str, fmt: str, shape, theta_h: str) -> str:
 
 
 def _run_job(args):
-    job, out_dir, fmt, shape, theta_h = args
+    job, out_dir, fmt, shape, theta_h, max_error = args
     try:
-        bake_job(job, out_dir, fmt, shape, theta_h)
+        bake_job(job, out_dir, fmt, shape, theta_h, max_error)
         return job.id, None
     except Exception as e:  # a bad source must not stop the batch
         return job.id, f"{type(e).__name__}: {e}" if not isinstance(e, ValueError) else str(e)
@@ -201,7 +227,9 @@ def run_bake(args) -> int:
 
     from .tables.table import MERL_SHAPE
 
-    shape = parse_shape(args.shape)
+    max_error = parse_max_error(args.max_error, args.shape, args.theta_h, args.format)
+    shape = parse_shape(args.shape or "90,90,180")
+    args.theta_h = args.theta_h or "sqrt"
     shard_i, shard_n = parse_shard(args.shard)
     if args.jobs < 1:
         raise UsageError(f"--jobs: expected a positive number, got {args.jobs}")
@@ -228,9 +256,9 @@ def run_bake(args) -> int:
     jobs = list(seen.values())[shard_i::shard_n]
 
     todo = [j for j in jobs if args.force or not is_complete(output_path(args.out, j, args.format),
-                                                              args.format, shape, args.theta_h)]
+                                                              args.format, shape, args.theta_h, max_error)]
     skipped = len(jobs) - len(todo)
-    work = [(j, args.out, args.format, shape, args.theta_h) for j in todo]
+    work = [(j, args.out, args.format, shape, args.theta_h, max_error) for j in todo]
     bar = tqdm(total=len(work), desc="bake", unit="table", file=sys.stderr, disable=not work)
     made = 0
     try:
@@ -363,8 +391,11 @@ def add_commands(sub: argparse._SubParsersAction, resolver: Resolver | None = No
                       help=".json material(s), .binary/.exr table, or material id")
     bake.add_argument("--out", required=True, metavar="DIR", help="output directory")
     bake.add_argument("--format", choices=sorted(EXTENSIONS), default="exr")
-    bake.add_argument("--shape", default="90,90,180", metavar="NH,ND,NP")
-    bake.add_argument("--theta-h", dest="theta_h", choices=["sqrt", "linear"], default="sqrt")
+    bake.add_argument("--shape", default=None, metavar="NH,ND,NP", help="grid (default 90,90,180)")
+    bake.add_argument("--theta-h", dest="theta_h", choices=["sqrt", "linear"], default=None,
+                      help="theta_h mapping (default sqrt)")
+    bake.add_argument("--max-error", dest="max_error", default=None, metavar="E",
+                      help="adaptive: search the grid for error E in (0, 1) (not with --shape)")
     bake.add_argument("--shard", default=None, metavar="I/N", help="bake slice I of N (0-based)")
     bake.add_argument("--jobs", type=int, default=1, metavar="N", help="parallel processes")
     bake.add_argument("--force", action="store_true", help="remake outputs that are complete")
