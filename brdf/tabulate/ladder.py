@@ -193,6 +193,12 @@ class BuildContext:
     spec: dict | None = None
 
 
+class RungUnavailable(Exception):
+    """Raised by a rung's build when this material cannot have it (an error target the
+    adaptive search cannot reach, say): the rung is reported as skipped with the message, and
+    the ladder goes on. Any other exception stops the run."""
+
+
 @dataclass(frozen=True)
 class Rung:
     """One representation: ``name`` (unique in a ladder), ``kind`` (one of :data:`KINDS`),
@@ -286,8 +292,12 @@ def _build_neural(ctx: BuildContext, hidden, epochs=None, samples=None) -> BRDF:
 def _build_adaptive(ctx: BuildContext, max_error: float) -> BRDF:
     from .tables.adaptive import adaptive_bake
 
+    sizes = {"pairs": 1 << 16, "search_pairs": 1 << 14} if ctx.quick else {}
     t0 = time.perf_counter()
-    table = adaptive_bake(ctx.material.reference, max_error)
+    try:
+        table = adaptive_bake(ctx.material.reference, max_error, seed=ctx.seed, **sizes)
+    except ValueError as e:  # a target the search cannot reach (the message says how close it got)
+        raise RungUnavailable(str(e)) from None
     ctx.build_s = time.perf_counter() - t0
     path = os.path.join(ctx.workdir, f"adaptive-{max_error:g}.exr")
     table.save(path)
@@ -582,8 +592,14 @@ def run_ladder(source, rungs=None, pairs: int = metrics.DEFAULT_PAIRS, seed: int
             say(f"{mat.id}: [{k + 1}/{len(rungs)}] {rung.name}: build")
             ctx = BuildContext(mat, workdir, seed, quick, cache)
             t0 = time.perf_counter()
-            brdf = rung.build(ctx)
-            seconds["build"] += time.perf_counter() - t0
+            try:
+                brdf = rung.build(ctx)
+            except RungUnavailable as e:
+                res.skipped = f"not built: {e}"
+                say(f"{mat.id}: [{k + 1}/{len(rungs)}] {rung.name}: {res.skipped}")
+                continue
+            finally:
+                seconds["build"] += time.perf_counter() - t0
             res.build_s, res.spec = float(ctx.build_s), ctx.spec
             res.disk_bytes = _file_bytes(ctx.file)
             say(f"{mat.id}: [{k + 1}/{len(rungs)}] {rung.name}: measure")
