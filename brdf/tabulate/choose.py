@@ -26,7 +26,8 @@ Candidates
   (:mod:`brdf.tabulate.tables.adaptive`, when that module is installed) with a target
   ``t`` = :data:`ADAPTIVE_TARGET` x the budget, so that the independent check has room;
 * ``analytic``: analytic fits (:mod:`brdf.tabulate.fit_analytic`, when installed) of the
-  models :data:`FIT_MODELS`, one lobe;
+  models :data:`FIT_MODELS`, one lobe (a fit takes tens of seconds: the chooser's one-time
+  cost, stored with the choice);
 * ``exact``: the source itself (E = 0), the fallback when nothing else is within budget.
 
 Cost model
@@ -42,8 +43,10 @@ documented, from the project's benchmark figures (``docs/benchmarks.md``, models
 2026-12-17, 2 cores): for an analytic model the *slowest* case the benchmark lists for it
 (:data:`RATES`), for a table the baked tables' slowest figure (eval 23.7, sample 8.26 M/s);
 the nearest lookup at the ratio the tables section measured (8.03 / 13.9 of linear); an
-adaptive table as a linear table; a model with no figure at :data:`UNKNOWN_RATE`. Ties go to
-fewer bytes. The ordering is therefore deterministic: it does not depend on this machine.
+adaptive table as a linear table; a ``sum`` of terms (the form of most analytic fits) at
+1 / sum(1 / rate of each term); a model with no figure at :data:`UNKNOWN_RATE`. A fit is
+ordered by its lobe model's rate (an upper bound) and costed by its spec once fitted. Ties
+go to fewer bytes. The ordering is therefore deterministic: it does not depend on this machine.
 
 Candidates are measured in order of cost; a candidate whose cost is known only once it is
 built (an adaptive table's or a fit's bytes) is ordered by a lower bound, so scanning goes
@@ -66,8 +69,9 @@ Caching
 A choice is stored as a JSON file named for the SHA-256 of the canonical JSON of (chooser
 version, source, budget, optimize, kinds, pairs): its chosen spec and E figures and what was
 considered. A second resolution reads it and builds only the chosen representation (no
-measurement). The folder: the ``cache_dir`` argument, else ``BRDF_CHOICE_DIR``, else the one
-set by :func:`set_default_cache_dir` (the service: ``<data folder>/choices``), else
+measurement). The folder: the ``cache_dir`` argument, else the one set by
+:func:`set_default_cache_dir` (the service sets ``<data folder>/choices``, so that every
+worker reads the choices its scenes made), else ``BRDF_CHOICE_DIR``, else
 ``$XDG_CACHE_HOME/brdf/choices`` (``~/.cache/brdf/choices``). Files are written atomically;
 an unreadable or mismatching file is ignored and replaced.
 """
@@ -107,6 +111,8 @@ CONFIDENCE_METHOD = "delta method for the ratio sum(err^2)/sum(ref^2), one-sided
 TABLE_SHAPES = ((16, 16, 32), (32, 32, 64), (45, 45, 90), (64, 64, 128), (90, 90, 180))
 TABLE_INTERPOLATIONS = ("linear", "nearest")
 FIT_MODELS = ("ward", "microfacet")
+#: options of each fit: its own stated E is not used (the chooser measures), so few pairs
+FIT_OPTIONS = {"error_pairs": 4096}
 ADAPTIVE_TARGET = 0.6
 ADAPTIVE_MIN_BINS = 8
 
@@ -182,9 +188,10 @@ def available_kinds() -> list[str]:
 def cache_key(request: dict) -> str:
     """Canonical JSON of what a choice depends on (the cache's key)."""
     kinds = [k for k in request["consider"] if k in available_kinds()]
+    fits = {"models": list(FIT_MODELS), "options": FIT_OPTIONS} if "analytic" in kinds else None
     return json.dumps({"chooser": CHOOSER_VERSION, "source": request["source"],
                        "max_error": request["max_error"], "optimize": request["optimize"],
-                       "kinds": kinds, "pairs": request["pairs"], "confidence": CONFIDENCE},
+                       "kinds": kinds, "pairs": request["pairs"], "confidence": CONFIDENCE, "fits": fits},
                       sort_keys=True, separators=(",", ":"))
 
 
@@ -199,10 +206,10 @@ def cache_folder(cache_dir=None) -> Path:
     """Where choices are stored (see the module notes for the order)."""
     if cache_dir is not None:
         return Path(cache_dir)
-    if os.environ.get("BRDF_CHOICE_DIR"):
-        return Path(os.environ["BRDF_CHOICE_DIR"])
     if _default_cache_dir is not None:
         return _default_cache_dir
+    if os.environ.get("BRDF_CHOICE_DIR"):
+        return Path(os.environ["BRDF_CHOICE_DIR"])
     return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "brdf" / "choices"
 
 
@@ -279,6 +286,19 @@ def _rate(model: str, interpolation: str | None = None) -> tuple[float, float]:
     return ev, sa
 
 
+def spec_rate(spec: dict) -> tuple[float, float]:
+    """Expected (eval, sample) M queries/s of a spec by the cost model (module notes)."""
+    model = spec.get("model")
+    if model == "sum" and isinstance(spec.get("terms"), list) and spec["terms"]:
+        rates = [spec_rate(t) if isinstance(t, dict) else UNKNOWN_RATE for t in spec["terms"]]
+        return tuple(1.0 / sum(1.0 / r[i] for r in rates) for i in (0, 1))
+    if model == "table" and "max_error" in spec:
+        return _rate("table", "linear")
+    if model == "table":
+        return _rate("table", spec.get("interpolation", "linear"))
+    return _rate(model if isinstance(model, str) else "")
+
+
 def table_lookup_bytes(shape, channels: int, interpolation: str) -> int:
     """Bytes a baked table's lookup holds (see the module's cost model)."""
     bins = int(np.prod(shape))
@@ -335,7 +355,7 @@ def _candidates(request: dict, source_model: str, channels: int) -> list[dict]:
             out.append({"kind": "analytic", "fit_model": model, "spec": None, "bytes": 0,
                         "bytes_known": False, "rate": _rate(model)})
     out.append({"kind": "exact", "spec": source, "bytes": None, "bytes_known": False,
-                "rate": _rate(source_model)})
+                "rate": spec_rate(source)})
     return out
 
 
@@ -394,7 +414,7 @@ def build(spec: dict):
 def _fit(source: dict, model: str):
     from .fit_analytic import fit_analytic  # optional module
 
-    return fit_analytic(source, model, lobes=1, seed=0).spec
+    return fit_analytic(source, model, lobes=1, seed=0, **FIT_OPTIONS).spec
 
 
 def _public(c: dict) -> dict:
@@ -460,6 +480,8 @@ def _choose(request: dict, cache_dir, use_cache: bool):
             if not c["bytes_known"]:
                 c["bytes"] = _bytes_of(brdf, c, channels)
                 c["bytes_known"] = True
+            if c["kind"] == "analytic":
+                c["rate"] = spec_rate(c["spec"])
             held.append(brdf)
         c["error"], c["error_upper"] = e, up
         ok = up <= budget
@@ -496,11 +518,16 @@ def _bytes_of(brdf, c: dict, channels: int) -> int:
 
 
 # -- resolving -------------------------------------------------------------------------------
+def choice_and_representation(spec, cache_dir=None):
+    """(the choice's record, the chosen BRDF if it was just measured, else ``None``): for a
+    caller that builds the representation later and wants what was built kept meanwhile."""
+    return _choose(check_auto_spec(spec), cache_dir, use_cache=True)
+
+
 def resolve(spec, cache_dir=None):
     """The BRDF of an auto spec: the chosen representation, built (once: from the stored
     choice when there is one), with its choice in ``brdf.choice`` (:func:`describe`)."""
-    request = check_auto_spec(spec)
-    record, brdf = _choose(request, cache_dir, use_cache=True)
+    record, brdf = choice_and_representation(spec, cache_dir)
     if brdf is None:
         brdf = build(record["chosen"]["spec"])
     try:
@@ -515,11 +542,21 @@ def from_spec(spec: dict):
     return resolve(spec)
 
 
+def summary(choice: dict) -> dict:
+    """The short form of a choice (a scene's answer): what was chosen, E, bytes, rate."""
+    c = choice["chosen"]
+    return {"representation": c["kind"], "shape": c.get("shape"), "interpolation": c.get("interpolation"),
+            "fit_model": c.get("fit_model"), "error": c["error"], "error_upper": c["error_upper"],
+            "confidence": choice["confidence"], "max_error": choice["request"]["max_error"],
+            "optimize": choice["request"]["optimize"], "bytes": c["bytes"], "rate_M_per_s": c["rate_M_per_s"],
+            "fallback": choice["fallback"], "cached": choice.get("cached", False), "note": choice["note"]}
+
+
 def describe(brdf) -> dict | None:
-    """What an auto spec chose for ``brdf``, compactly: representation kind, shape or size,
-    E and its upper bound, confidence, bytes, expected rate, and what was considered
-    (``None`` for a BRDF that was not chosen by budget)."""
-    choice = getattr(brdf, "choice", None)
+    """What an auto spec chose for ``brdf`` (or a choice's record): representation kind,
+    shape or size, E and its upper bound, confidence, bytes, expected rate, and what was
+    considered (``None`` for a BRDF that was not chosen by budget)."""
+    choice = brdf if isinstance(brdf, dict) else getattr(brdf, "choice", None)
     if not isinstance(choice, dict):
         return None
     c = choice["chosen"]
