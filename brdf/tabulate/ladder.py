@@ -14,7 +14,8 @@ the ladder of a material:
 * ``table-NHxNDxNP-nearest|linear`` -- half-angle tables (:mod:`brdf.tabulate.tables`) baked from
   the reference at :data:`TABLE_SHAPES`, read with either lookup (one bake per shape);
 * ``neural-W1xW2`` -- neural fits (:func:`brdf.tabulate.neural.fit.fit`, Sztrajman et al. 2021) of
-  the sizes in :data:`NEURAL_SIZES`, written as ONNX and run as the ``neural`` model;
+  the sizes in :data:`NEURAL_SIZES` (:data:`NEURAL_EPOCHS` epochs on the default fit's training
+  pairs), written as ONNX and run as the ``neural`` model;
 * ``adaptive-E`` -- adaptive tables for an error target (``brdf.tabulate.tables.adaptive``), where
   that module is present;
 * ``analytic-MODEL`` -- analytic models fitted to a measured material (Ngan, Durand & Matusik
@@ -233,6 +234,13 @@ def _build_reference(ctx: BuildContext) -> BRDF:
         ctx.file, ctx.service_spec = m.path, {"model": "table", "path": os.path.abspath(m.path)}
     elif m.reference_spec is not None:
         _spec_file(ctx, "reference", m.reference_spec)
+        if m.reference_spec.get("model") == "nbrdf":  # its weights are package data: their file
+            from importlib import resources
+
+            ref = resources.files(__package__) / "data" / "nbrdf" / f"{m.reference_spec['material']}.npz"
+            if ref.is_file():
+                with resources.as_file(ref) as path:
+                    ctx.file = os.fspath(path)
     ctx.spec = m.reference_spec or ({"model": "table", "path": m.path} if m.path else None)
     return m.reference
 
@@ -312,8 +320,10 @@ def _build_adaptive(ctx: BuildContext, max_error: float) -> BRDF:
 def _build_analytic_fit(ctx: BuildContext, model: str, lobes: int) -> BRDF:
     from .fit_analytic import fit_analytic
 
+    # the fit's own stated E is not the ladder's (measured on the ladder's pairs): few pairs for it
+    sizes = {"pairs": 1 << 13, "starts": 2, "error_pairs": 1 << 12} if ctx.quick else {"error_pairs": 1 << 14}
     t0 = time.perf_counter()
-    result = fit_analytic(ctx.material.reference, model, lobes=lobes, seed=ctx.seed)
+    result = fit_analytic(ctx.material.reference, model, lobes=lobes, seed=ctx.seed, **sizes)
     ctx.build_s = time.perf_counter() - t0
     _spec_file(ctx, f"analytic-{model}-{lobes}", result.spec)
     return models.from_spec(result.spec)
@@ -334,7 +344,8 @@ def default_rungs(source_spec=None, measured: bool | None = None, quick: bool = 
     """The ladder of a material whose spec is ``source_spec`` (None: a table file, measured).
 
     ``measured`` overrides what the spec says (see :func:`material`); ``quick`` keeps the three
-    coarser table grids, one small neural fit and no analytic fits (a smoke run).
+    coarser table grids, one small neural fit of few epochs, one adaptive target and one
+    analytic fit on fewer pairs (a smoke run).
     """
     if measured is None:
         measured = True
@@ -365,9 +376,9 @@ def default_rungs(source_spec=None, measured: bool | None = None, quick: bool = 
     for target in ADAPTIVE_TARGETS[:1] if quick else ADAPTIVE_TARGETS:
         rungs.append(Rung(f"adaptive-{100 * target:g}%", "adaptive",
                           lambda ctx, t=target: _build_adaptive(ctx, t), {"max_error": target}, why))
-    if measured and not quick:
+    if measured:
         why = _missing("fit_analytic")
-        for model, lobes in ANALYTIC_FITS:
+        for model, lobes in ANALYTIC_FITS[:1] if quick else ANALYTIC_FITS:
             rungs.append(Rung(f"analytic-{model}" + (f"-{lobes}" if lobes > 1 else ""), "analytic-fit",
                               lambda ctx, m=model, n=lobes: _build_analytic_fit(ctx, m, n),
                               {"model": model, "lobes": lobes}, why))
@@ -610,6 +621,8 @@ def run_ladder(source, rungs=None, pairs: int = metrics.DEFAULT_PAIRS, seed: int
             res.memory_bytes = int(memory_bytes(brdf))
             res.measure_s = time.perf_counter() - t0
             seconds["measure"] += res.measure_s
+            say(f"{mat.id}: [{k + 1}/{len(rungs)}] {rung.name}: E {100 * res.error:.4g} %, "
+                f"{res.eval_rate / 1e6:.3g} M evals/s (built in {res.build_s:.1f} s, measured in {res.measure_s:.1f} s)")
             if render is not None:
                 t0 = time.perf_counter()
                 images[rung.name] = render.lit_sphere(brdf, size=image_size)
