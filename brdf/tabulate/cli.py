@@ -422,3 +422,6 @@ def add_commands(sub: argparse._SubParsersAction, resolver: Resolver | None = No
     from .stress import add_command as add_stress
 
     add_stress(sub)
+    from .fit_analytic import add_command as add_fit_analytic
+
+    add_fit_analytic(sub)
