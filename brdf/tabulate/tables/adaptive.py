@@ -25,11 +25,11 @@ Search
 ------
 Start at ``min_bins`` on every axis, with both theta_h mappings (``sqrt``, MERL's, which
 puts bins near the specular peak, and ``linear``). At each step every axis is a candidate
-for growing by ``growth`` and by ``growth`` squared (at least one bin, at most ``max_bins``;
-two steps, because one may move a bin edge onto the worse side of a sharp peak), and the
-current shape with the other mapping is one more; each candidate is baked with :func:`brdf.tabulate.tables.bake.centre_values` (one
-vectorised evaluation of the source at the bin centres) and its E measured on the search
-pairs, whose source values are evaluated once. The candidate with the largest fall of E per
+for growing by ``growth`` (at least one bin, at most ``max_bins``), and by ``growth``
+squared where one step does not lower E (one step may move a bin edge onto the worse side
+of a sharp peak), and the current shape with the other mapping is one more; each
+candidate is baked with :func:`brdf.tabulate.tables.bake.centre_values` (one vectorised
+evaluation of the source at the bin centres) and its E measured on the search pairs, whose source values are evaluated once. The candidate with the largest fall of E per
 added byte is taken (a change of mapping at the same shape costs no byte, and is taken
 whenever it lowers E; when no candidate lowers E, the one with the lowest E is taken, so
 that the search cannot stall on noise). Once the search E is within the target, E is
@@ -200,16 +200,16 @@ def adaptive_bake(source, max_error: float, pairs: int = 1 << 20, seed: int = 0,
         candidates = []
         nbytes = table_bytes(shape, channels)
         for axis in range(3):
-            # one step and two: a single step may land a bin edge worse on a sharp peak
-            for grown_n in sorted({_grow(shape[axis], growth, max_bins),
-                                   _grow(shape[axis], growth * growth, max_bins)}):
-                if grown_n <= shape[axis]:
-                    continue
-                grown = list(shape)
-                grown[axis] = grown_n
-                grown = tuple(grown)
+            # one step, and two where one does not lower E: a single step may move a bin
+            # edge onto the worse side of a sharp peak
+            for grown_n in (_grow(shape[axis], growth, max_bins), _grow(shape[axis], growth * growth, max_bins)):
+                if grown_n <= shape[axis] or (candidates and candidates[-1][2][axis] >= grown_n):
+                    break
+                grown = tuple(grown_n if a == axis else shape[a] for a in range(3))
                 e2 = s.search_error(grown, theta_h)
                 candidates.append(((e - e2) / (table_bytes(grown, channels) - nbytes), e2, grown, theta_h))
+                if e2 < e:
+                    break
         for m in MAPPINGS:  # the other mapping at no cost in bytes: taken when it lowers E
             if m != theta_h and s.search_error(shape, m) < e:
                 candidates.append((math.inf, s.search_error(shape, m), shape, m))
