@@ -156,6 +156,20 @@ def test_catalog_resolver_hook(tmp_path, monkeypatch, capsys):
     assert tabulate.load(os.path.join(out, "catalog-grey.exr")).source["albedo"] == 0.25
 
 
+def test_the_brdf_command_takes_catalog_ids(tmp_path):
+    """``brdf`` registers the built-in catalog as a resolver: ``white-lambert`` bakes the
+    catalog's spec (read here from the package data), and ``chrome`` keeps its meaning of the
+    shipped neural fit (the catalog's ``chrome`` is a GGX material)."""
+    from importlib import resources
+
+    catalog = json.loads(resources.files("brdf.service").joinpath("data/catalog.json").read_text())
+    white = next(e["spec"] for e in catalog["materials"] if e["id"] == "white-lambert")
+    out = str(tmp_path / "out")
+    assert main(["bake", "white-lambert", "chrome", "--out", out, "--shape", "6,6,8"]) == 0
+    assert tabulate.load(os.path.join(out, "white-lambert.exr")).source == white
+    assert tabulate.load(os.path.join(out, "chrome.exr")).source["model"] == "nbrdf"
+
+
 @pytest.mark.parametrize("argv,match", [
     (["bake", "chrome", "--out", "{out}", "--shape", "12,10"], "--shape"),
     (["bake", "chrome", "--out", "{out}", "--shape", "a,b,c"], "--shape"),

@@ -17,7 +17,10 @@ import sys
 
 import numpy as np
 
-from brdf.tabulate import render
+from brdf.service.cli import catalog_resolver
+from brdf.tabulate import cli, render
+
+cli.register_resolver(catalog_resolver)  # catalog ids as SOURCE, as the `brdf` command takes them
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DEFAULT_SOURCES = ["copper-phong", "copper-cook-torrance"]

@@ -103,10 +103,25 @@ def log_config(level: str = "info") -> dict:
     return config
 
 
+def catalog_resolver(material_id: str) -> dict | None:
+    """The built-in catalog's spec for ``material_id`` (``copper-phong``, ``gold``), so that
+    the tabulate commands (bake, fit, render, ...) take catalog ids as SOURCE. Ids the
+    tabulate layer knows itself (the shipped neural fits' short names, ``chrome``) keep their
+    meaning there."""
+    if table_cli.builtin_resolver(material_id) is not None:
+        return None
+    from .catalog.entries import builtin_entries
+
+    for entry in builtin_entries():
+        if entry["id"] == material_id:
+            return entry["spec"]
+    return None
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="brdf", description="BRDF tabulation and sampling service")
     sub = parser.add_subparsers(dest="command", required=True)
-    table_cli.add_commands(sub)
+    table_cli.add_commands(sub, resolver=catalog_resolver)
     serve = sub.add_parser("serve", help="run the HTTP service",
                            description="Run the HTTP service. Unset flags come from BRDF_* variables.")
     serve.add_argument("--host", help="address to listen on (BRDF_HOST, default 127.0.0.1)")

@@ -414,38 +414,16 @@ def write_exr(path, image, wavelengths=None, metadata: dict | None = None) -> No
 
 
 # -- brdf render -----------------------------------------------------------------------------
-def _catalog_spec(material_id: str):
-    """The spec of a built-in catalog material (``copper-phong``, ``merl-chrome``), or None.
-
-    The catalog is the service's package data; it is read here, lazily, only when no
-    resolver of :mod:`brdf.tabulate.cli` knows the id.
-    """
-    try:
-        from brdf.service.catalog.entries import builtin_entries
-    except ImportError:  # pragma: no cover - the service is part of this distribution
-        return None
-    for entry in builtin_entries():
-        if entry["id"] == material_id:
-            return entry["spec"]
-    return None
-
-
 def resolve(source: str):
     """(id, BRDF) of a SOURCE as ``brdf bake`` takes it (:func:`brdf.tabulate.cli.expand_source`:
-    a .json material, a .binary/.exr table, an id known to the resolvers), or else an id of
-    the built-in catalog. ValueError naming the source otherwise."""
+    a .json material, a .binary/.exr table, or an id known to the resolvers: the `brdf`
+    command registers the service's catalog as one). ValueError naming the source otherwise."""
     from brdf import models
 
     from .cli import expand_source
     from .tables.io import load
 
-    try:
-        jobs = expand_source(source)
-    except ValueError as e:
-        spec = _catalog_spec(source) if not os.path.splitext(source)[1] else None
-        if spec is None:
-            raise ValueError(str(e)) from None
-        return source, models.from_spec(spec)
+    jobs = expand_source(source)
     if len(jobs) != 1:
         raise ValueError(f"{source}: holds {len(jobs)} materials; render takes exactly one")
     job = jobs[0]
