@@ -13,7 +13,7 @@ contract of :mod:`brdf.models.base`:
 * parameters at both ends of each range declared in the model's ``params``
   (:mod:`brdf.models.params`), see :func:`default_specs`;
 * a huge batch (2^22 rows by default) of random directions over the whole sphere with
-  magnitudes from 1e-300 to 1e300, processed in chunks of :data:`CHUNK_ROWS`; the peak of
+  magnitudes from 1e-298 to 1e298, processed in chunks of :data:`CHUNK_ROWS`; the peak of
   the memory numpy allocates meanwhile (``tracemalloc``) must stay within
   :data:`MEMORY_PER_CHUNK_ROW` bytes per chunk row, a bound set by the chunk, not by the batch.
 
@@ -71,7 +71,6 @@ import argparse
 import contextlib
 import functools
 import json
-import math
 import os
 import sys
 import tempfile
@@ -118,8 +117,8 @@ _MAX = float(np.finfo(np.float64).max)
 
 # -- the adversarial rows ----------------------------------------------------------------
 def _dir(theta_deg: float, phi_deg: float = 0.0) -> np.ndarray:
-    t, p = math.radians(theta_deg), math.radians(phi_deg)
-    return np.array([math.sin(t) * math.cos(p), math.sin(t) * math.sin(p), math.cos(t)])
+    t, p = np.radians(theta_deg), np.radians(phi_deg)
+    return np.array([np.sin(t) * np.cos(p), np.sin(t) * np.sin(p), np.cos(t)])
 
 
 def adversarial_directions() -> np.ndarray:
@@ -422,7 +421,8 @@ def check_sampling(t: ModelStress, brdf, rng, n: int) -> None:
         p = brdf.pdf(wi, wo)
         f = brdf.eval(wi, wo)
         with np.errstate(all="ignore"):
-            expect = f * (wi[:, 2] / spdf)[:, None]
+            cos_i = wi[:, 2] / np.sqrt(np.sum(wi * wi, axis=1))  # a non-unit wi is counted as a bad sample
+            expect = f * (cos_i / spdf)[:, None]
             t.add("pdf_mismatch", np.count_nonzero(~(np.abs(p - spdf) <= SAMPLE_RTOL * np.abs(spdf))))
             top = float(np.max(np.where(np.isfinite(expect), expect, 0.0), initial=0.0))
             tol = SAMPLE_RTOL * np.abs(expect) + WEIGHT_ATOL * max(1.0, top)
@@ -461,7 +461,8 @@ def quadrature_albedo(brdf, wo, nodes=QUAD_NODES) -> np.ndarray:
     keep = (woh > 0) & (wi[:, 2] > 0)
     wi, w = wi[keep], (wh * 4.0 * woh)[keep]
     f = brdf.eval(wi, wo)
-    return (f * (wi[:, 2] * w)[:, None]).sum(axis=0)
+    with np.errstate(all="ignore"):  # a non-finite f is counted elsewhere, not warned of here
+        return (f * (wi[:, 2] * w)[:, None]).sum(axis=0)
 
 
 def check_albedo(t: ModelStress, brdf, seed: int, n: int = ALBEDO_SAMPLES) -> None:
@@ -478,16 +479,17 @@ def check_albedo(t: ModelStress, brdf, seed: int, n: int = ALBEDO_SAMPLES) -> No
         t.worst("albedo_quadrature", float(np.max(fine)))
         t.worst("albedo_mc", float(np.max(mc)))
         if conserving:
-            over = (fine > 1.0 + QUAD_TOL + np.abs(fine - coarse)) | (mc > 1.0 + MC_SIGMAS * err + QUAD_TOL)
+            with np.errstate(all="ignore"):
+                over = (fine > 1.0 + QUAD_TOL + np.abs(fine - coarse)) | (mc > 1.0 + MC_SIGMAS * err + QUAD_TOL)
             t.add("albedo_over_1", np.count_nonzero(over))
 
 
 def _huge_chunk(rng, n: int):
-    """wi, wo over the whole sphere with magnitudes 1e-300 .. 1e300, uniforms, and every
-    64th row from the adversarial set."""
-    scale = 10.0 ** rng.uniform(-300.0, 300.0, (n, 1))
-    wi = _unit_sphere(rng, n) * scale
-    wo = _unit_sphere(rng, n) * 10.0 ** rng.uniform(-300.0, 300.0, (n, 1))
+    """wi, wo over the whole sphere (normal deviates: uniform in direction) scaled by 2^e,
+    e uniform in [-990, 990] (magnitudes 1e-298 .. 1e298), uniforms, and every 64th row
+    from the adversarial set."""
+    wi = np.ldexp(rng.standard_normal((n, 3)), rng.integers(-990, 991, (n, 1)))
+    wo = np.ldexp(rng.standard_normal((n, 3)), rng.integers(-990, 991, (n, 1)))
     u = rng.random((n, 3))
     d = _ADVERSARIAL
     rows = np.arange(0, n, 64)
@@ -557,13 +559,16 @@ BASES = {
     "microfacet": {"alpha": 0.3, "eta": 1.5, "k": 0.0},
     "cook-torrance": {"eta": 1.5, "k": 0.0},
     "blinn-torrance-sparrow": {"eta": 1.5, "k": 0.0},
+    "sum": {"terms": [{"model": "lambert", "albedo": 0.5},
+                      {"model": "microfacet", "alpha": 0.2, "eta": 1.5, "k": 0.0}]},
 }
 #: extra corners the lo/hi corners cannot express (anisotropy, several slopes)
 EXTRA = {
     "microfacet": ({"alpha_u": 1e-4, "alpha_v": 1.0, "eta": 1.5, "k": 100.0},),
     "ward": ({"alpha_x": 1.0, "alpha_y": 1e-4},),
     "ashikhmin-shirley": ({"nu": 0.0, "nv": 1e6},),
-    "cook-torrance": ({"m": [1e-4, 1.0], "weights": [0.5, 0.5], "eta": 1.5, "k": 100.0},),
+    "cook-torrance": ({"m": [1e-4, 1.0], "weights": [0.5, 0.5], "eta": 1.5, "k": 100.0},
+                      {"ks": 0.0, "ka": 1.0, "rho": 1.0, "m": [1.0], "eta": 1.0, "k": 0.0}),
 }
 #: a small bake: the representation under test is the table, not its resolution
 TABLE_SHAPE = [16, 16, 32]
@@ -595,47 +600,71 @@ def _analytic_specs(m: dict) -> list[tuple[str, dict]]:
                 spec = dict(base)
                 if p is not None:
                     spec[p["name"]] = c
-                spec.update({q["name"]: _ends(q, end) for q in ranged})
+                for q in ranged:  # each end the model accepts together with those before it
+                    trial = {**spec, q["name"]: _ends(q, end)}
+                    if _builds(trial):
+                        spec = trial
                 out.append((f"{label}" + (f"-{c}" if c else ""), spec))
     out.append(("spectral", {**base, "wavelengths": [360.0, 595.0, 830.0]}))
     for i, extra in enumerate(EXTRA.get(name, ())):
         spec = {k: v for k, v in base.items() if not (name == "microfacet" and k == "alpha")}
         out.append((f"corner{i}", {**spec, **extra}))
-    return out
+    seen, unique = set(), []
+    for label, spec in out:  # a model without ranged parameters has one corner: its default
+        key = json.dumps(spec, sort_keys=True)
+        if key not in seen:
+            seen.add(key)
+            unique.append((label, spec))
+    return unique
+
+
+def _builds(spec: dict) -> bool:
+    """Whether an analytic spec is accepted (models check constraints across parameters,
+    such as ka + ks <= 1, that the per-parameter ranges do not state)."""
+    from brdf import models
+
+    try:
+        models.from_spec(spec)
+        return True
+    except ValueError:
+        return False
+
+
+_ONNX_PLACEHOLDER = "onnx-export-of-nbrdf:"
+_GGX = {"model": "microfacet", "distribution": "ggx", "alpha": 0.3, "eta": 1.5, "k": 0.0}
+#: the representations built in this layer, by model name: (label, spec) each
+REPRESENTATIONS = {
+    "table": (
+        ("ggx-0.3", {"model": "table", "shape": TABLE_SHAPE, "source": _GGX}),
+        ("ggx-0.3-nearest", {"model": "table", "shape": TABLE_SHAPE, "source": _GGX, "interpolation": "nearest"}),
+        ("sharp", {"model": "table", "shape": [8, 8, 16], "source": {"model": "microfacet", "alpha": 1e-4,
+                                                                     "eta": 1.0, "k": 0.0}}),
+        ("chrome", {"model": "table", "shape": TABLE_SHAPE, "source": {"model": "nbrdf", "material": "chrome"}}),
+    ),
+    "nbrdf": tuple((x, {"model": "nbrdf", "material": x}) for x in NBRDF_MATERIALS),
+    # the shipped chrome fit exported to ONNX (the path is replaced by a temporary file)
+    "neural": (("onnx-chrome", {"model": "neural", "path": _ONNX_PLACEHOLDER + "chrome"}),),
+    # the chooser resolves to one of the representations above (or the exact model); a
+    # small budget search: the corners of its parameters would be searches of bakes and fits
+    "auto": (("ggx-0.3", {"model": "auto", "source": _GGX, "max_error": 0.05, "pairs": 4096}),),
+}
 
 
 def default_specs() -> list[tuple[str, dict]]:
     """(name, spec) of every model in the registry: analytic models at their parameter
-    corners (:func:`_analytic_specs`), small tables baked from an analytic and a measured
-    source (linear and nearest lookup), the shipped neural fits (``nbrdf``) and, where
-    onnxruntime is installed, one of them exported to ONNX (``neural``; the path is a
-    placeholder that :func:`run_stress` replaces by a temporary file)."""
+    corners (:func:`_analytic_specs`) and the representations of :data:`REPRESENTATIONS`
+    (small tables baked from an analytic and a measured source, linear and nearest lookup,
+    the shipped neural fits, one of them as ONNX, a chooser's pick)."""
     from brdf import models
 
     out = []
     for m in models.list_models():
         name = m["model"]
-        if name == "table":
-            ggx = {"model": "microfacet", "distribution": "ggx", "alpha": 0.3, "eta": 1.5, "k": 0.0}
-            sharp = {"model": "microfacet", "alpha": 1e-4, "eta": 1.0, "k": 0.0}
-            out += [
-                ("table:ggx-0.3", {"model": "table", "shape": TABLE_SHAPE, "source": ggx}),
-                ("table:ggx-0.3-nearest", {"model": "table", "shape": TABLE_SHAPE, "source": ggx,
-                                           "interpolation": "nearest"}),
-                ("table:sharp", {"model": "table", "shape": [8, 8, 16], "source": sharp}),
-                ("table:chrome", {"model": "table", "shape": TABLE_SHAPE,
-                                  "source": {"model": "nbrdf", "material": "chrome"}}),
-            ]
-        elif name == "nbrdf":
-            out += [(f"nbrdf:{x}", {"model": "nbrdf", "material": x}) for x in NBRDF_MATERIALS]
-        elif name == "neural":
-            out.append(("neural:onnx-chrome", {"model": "neural", "path": _ONNX_PLACEHOLDER + "chrome"}))
+        if name in REPRESENTATIONS:
+            out += [(f"{name}:{label}", spec) for label, spec in REPRESENTATIONS[name]]
         else:  # a spec that does not build is listed as skipped, with the reason
             out += [(f"{name}:{label}", spec) for label, spec in _analytic_specs(m)]
     return out
-
-
-_ONNX_PLACEHOLDER = "onnx-export-of-nbrdf:"
 
 
 def _resolve_placeholder(spec: dict, folder: str) -> dict:
