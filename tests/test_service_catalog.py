@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import time
 
 import numpy as np
 import pytest
@@ -152,6 +153,28 @@ def test_startup_scene_prepares_only_its_materials(tmp_path):
         assert loaded == {"white-lambert", "gold"}
         report = app.state.scene_report
         assert [m["id"] for m in report["materials"]] == ["white-lambert", "gold"]
+
+
+def test_a_failed_startup_scene_is_reported_without_server_paths(tmp_path):
+    """A scene whose table file is missing: /readyz is 503 and says which material failed and
+    why, naming the file but not its server folder (issue 18: no server path in an answer)."""
+    table = tmp_path / "private-folder" / "broken.binary"
+    table.parent.mkdir()
+    # no file: the table factory names the path it did not find
+    catalog = tmp_path / "catalog.json"
+    catalog.write_text(json.dumps([{"id": "broken", "spec": {"model": "table", "path": str(table)}}]))
+    scene = tmp_path / "scene.json"
+    scene.write_text(json.dumps({"materials": ["broken"]}))
+    app = create_app(Settings(catalog=str(catalog), scene=str(scene)))
+    with TestClient(app) as c:
+        for _ in range(600):
+            r = c.get("/readyz")
+            if r.status_code == 503 and r.json()["status"] == "failed":
+                break
+            time.sleep(0.1)
+        assert r.status_code == 503 and r.json()["status"] == "failed", r.text
+        assert "private-folder" not in r.text and str(tmp_path) not in r.text, r.text
+        assert "'broken'" in r.json()["detail"] and "broken.binary" in r.json()["detail"], r.text
 
 
 def test_scene_file_naming_unknown_material_fails_at_start(tmp_path):
