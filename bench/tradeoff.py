@@ -69,17 +69,17 @@ def run(ctx: Context) -> str:
         ladder.write_outputs(results, DOCS, md_name=None, json_name="tradeoff.json",
                              image_dir=DOCS / "images")
         where = "figures in docs/tradeoff.json, plots in docs/images/tradeoff-*.png"
-    rows = []
-    for res in results:
-        row = [res.material]
-        for budget in (0.01, 0.001):
-            best = ladder.fastest_within(res, budget)
-            row.append(f"{best.name} ({100 * best.error:.3g} %, {best.eval_rate / 1e6:.3g} M/s)" if best else "none")
-        row.append(f"{res.seconds['total']:.0f}")
-        rows.append(row)
-    head = table(["material", "fastest within 1 % (E, eval rate)", "fastest within 0.1 %", "ladder s"], rows)
+    def best(res, budget, built):
+        r = ladder.fastest_within(res, budget, built_only=built)
+        return f"{r.name} ({100 * r.error:.3g} %, {r.eval_rate / 1e6:.3g} M/s)" if r else "none"
+
+    rows = [[res.material] + [best(res, b, built) for built in (False, True) for b in ladder.BUDGETS]
+            + [f"{res.seconds['total']:.0f}"] for res in results]
+    head = table(["material", "fastest within 1 % (E, eval rate)", "fastest within 0.1 %",
+                  "fastest built within 1 %", "fastest built within 0.1 %", "ladder s"], rows)
     return (f"{head}\n\nReference: the exact model for analytic materials, the packaged neural fit of the "
-            f"MERL measurement for `merl-*`. {where}.\n\n{ladder.markdown(results)}")
+            f"MERL measurement for `merl-*`. Built: the representations made from the material (tables, "
+            f"fits), without the exact model or the reference itself. {where}.\n\n{ladder.markdown(results)}")
 
 
 if __name__ == "__main__":

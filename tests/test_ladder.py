@@ -123,20 +123,25 @@ def test_every_figure_present_and_finite_in_the_json():
     table = data["rungs"][1]
     assert table["memory_bytes"] >= 16 * 16 * 32 * 3 * 8  # at least its float64 values
     assert data["pareto"] and set(data["pareto"]) <= {r["name"] for r in data["rungs"]}
-    assert set(data["fastest_within"]) == {"0.01", "0.001"}
+    assert set(data["fastest_within"]) == set(data["fastest_built_within"]) == {"0.01", "0.001"}
+    assert data["fastest_within"]["0.001"] == "exact" and "exact" in data["pareto"]  # the only E <= 0.1 %
+    assert "exact" not in data["pareto_built"] and data["pareto_built"]
     assert {"build", "measure", "images", "service", "total"} <= set(data["seconds"])
 
 
-def _synthetic(points) -> LadderResult:
-    rungs = [RungResult(f"r{i}", "table", {}, eval_rate=1.0 / t, error=e) for i, (t, e) in enumerate(points)]
+def _synthetic(points, kinds) -> LadderResult:
+    rungs = [RungResult(f"r{i}", k, {}, eval_rate=1.0 / t, error=e) for i, ((t, e), k) in enumerate(zip(points, kinds))]
     return LadderResult("m", "", False, {}, rungs, {})
 
 
-def _brute_front(points) -> set[int]:
-    """Rungs no other rung matches-or-beats in both time and E while beating it in one."""
+def _brute_front(points, keep) -> set[int]:
+    """Rungs (of those in ``keep``) no other such rung matches-or-beats in both time and E
+    while beating it in one."""
     out = set()
-    for i, (t, e) in enumerate(points):
-        if not any(tj <= t and ej <= e and (tj < t or ej < e) for j, (tj, ej) in enumerate(points) if j != i):
+    for i in keep:
+        t, e = points[i]
+        if not any(points[j][0] <= t and points[j][1] <= e and (points[j][0] < t or points[j][1] < e)
+                   for j in keep if j != i):
             out.add(i)
     return out
 
@@ -148,12 +153,14 @@ def test_pareto_front_matches_brute_force(seed):
     # few distinct values, so that ties in time, in E and in both occur
     t = rng.integers(1, 8, n).astype(float) * 1e-8
     e = rng.integers(0, 8, n).astype(float) * 1e-3
-    points = list(zip(1.0 / (1.0 / t), e))
-    result = _synthetic(points)
+    kinds = ["exact" if k == 0 else "table" for k in rng.integers(0, 4, n)]
+    result = _synthetic(list(zip(t, e)), kinds)
     points = [(1.0 / r.eval_rate, r.error) for r in result.rungs]  # as the front sees them
     front = ladder.pareto_front(result)
-    assert set(front) == _brute_front(points)
+    assert set(front) == _brute_front(points, range(n))
     assert len(front) == len(set(front))
+    built = ladder.pareto_front(result, built_only=True)
+    assert set(built) == _brute_front(points, [i for i in range(n) if kinds[i] != "exact"])
     best = ladder.fastest_within(result, 3e-3)
     ok = [i for i, (_, ei) in enumerate(points) if ei <= 3e-3]
     if ok:

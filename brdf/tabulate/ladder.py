@@ -100,6 +100,8 @@ ERROR_SEED = 104_729
 #: rows per request over the service, and requests in flight
 SERVICE_BATCH = 65536
 SERVICE_CONCURRENCY = 2
+#: the error budgets of the headline: the fastest representation within each
+BUDGETS = (0.01, 0.001)
 #: models whose spec is measured data rather than an analytic formula
 MEASURED_MODELS = ("table", "nbrdf", "neural")
 #: error pairs of a quick run (a smoke run; stated errors use >= 2^20)
@@ -441,10 +443,12 @@ class LadderResult:
     def to_json(self) -> dict:
         out = {k: v for k, v in asdict(self).items() if k != "images"}
         out["pareto"] = [self.rungs[i].name for i in pareto_front(self)]
-        out["fastest_within"] = {}
-        for budget in (0.01, 0.001):
-            r = fastest_within(self, budget)
-            out["fastest_within"][f"{budget:g}"] = r.name if r else None
+        out["pareto_built"] = [self.rungs[i].name for i in pareto_front(self, built_only=True)]
+        for key, built in (("fastest_within", False), ("fastest_built_within", True)):
+            out[key] = {}
+            for budget in BUDGETS:
+                r = fastest_within(self, budget, built)
+                out[key][f"{budget:g}"] = r.name if r else None
         return out
 
 
@@ -717,14 +721,21 @@ def measure_service(built, n: int, repeats: int, timer, seed: int, say=lambda te
 
 
 # -- choosing -------------------------------------------------------------------------------
-def _measured(result: LadderResult):
-    return [(i, r) for i, r in enumerate(result.rungs) if r.error is not None and r.eval_rate]
+#: the kinds that are the material itself rather than a representation built from it
+SELF_KINDS = ("exact", "reference")
 
 
-def pareto_front(result: LadderResult) -> list[int]:
+def _measured(result: LadderResult, built_only: bool = False):
+    return [(i, r) for i, r in enumerate(result.rungs) if r.error is not None and r.eval_rate
+            and not (built_only and r.kind in SELF_KINDS)]
+
+
+def pareto_front(result: LadderResult, built_only: bool = False) -> list[int]:
     """Indices of the rungs on the Pareto front of (time per eval query, E): those that no
-    other rung matches or beats in both and beats in one; ordered from fastest to most exact."""
-    pts = sorted(((1.0 / r.eval_rate, r.error, i) for i, r in _measured(result)))
+    other rung matches or beats in both and beats in one; ordered from fastest to most exact.
+    ``built_only``: among the representations built from the material (no ``exact`` or
+    ``reference`` rung), which shows the trade-off where the exact model beats them all."""
+    pts = sorted(((1.0 / r.eval_rate, r.error, i) for i, r in _measured(result, built_only)))
     front = []
     best_e, best_t = math.inf, math.inf  # the lowest E so far, and the first (fastest) time with it
     for t, e, i in pts:
@@ -738,9 +749,10 @@ def pareto_front(result: LadderResult) -> list[int]:
     return front
 
 
-def fastest_within(result: LadderResult, max_error: float) -> RungResult | None:
-    """The rung with the highest eval rate among those with E <= ``max_error`` (None if none)."""
-    ok = [r for _, r in _measured(result) if r.error <= max_error]
+def fastest_within(result: LadderResult, max_error: float, built_only: bool = False) -> RungResult | None:
+    """The rung with the highest eval rate among those with E <= ``max_error`` (None if none);
+    ``built_only``: among the representations built from the material."""
+    ok = [r for _, r in _measured(result, built_only) if r.error <= max_error]
     return max(ok, key=lambda r: r.eval_rate) if ok else None
 
 
@@ -758,12 +770,16 @@ def _num(x, fmt="{:.3g}") -> str:
     return "-" if x is None else fmt.format(x)
 
 
+def _best(r) -> str:
+    return f"`{r.name}` (E {100 * r.error:.3g} %, {r.eval_rate / 1e6:.3g} M evals/s)" if r else "none measured"
+
+
 def markdown(results: list[LadderResult]) -> str:
     """A markdown section per material: one row per rung, then the headline and the front."""
     out = []
     service = any(r.service for res in results for r in res.rungs)
     for res in results:
-        front = {res.rungs[i].name for i in pareto_front(res)}
+        front = {res.rungs[i].name for i in pareto_front(res) + pareto_front(res, built_only=True)}
         header = ["representation", "E (%)", "image err (%)", "eval M/s", "pdf M/s", "sample M/s"]
         if service:
             header += ["service eval / pdf / sample M/s"]
@@ -787,11 +803,12 @@ def markdown(results: list[LadderResult]) -> str:
                     " / ".join(_num(v, "{:.2f}") for v in (r.eta or {}).values()) or "-"]
             lines.append("| " + " | ".join(row) + " |")
         lines.append("")
-        for budget in (0.01, 0.001):
-            best = fastest_within(res, budget)
-            lines.append(f"- fastest within {100 * budget:g} %: " + (
-                f"`{best.name}` (E {100 * best.error:.3g} %, {best.eval_rate / 1e6:.3g} M evals/s)" if best
-                else "none measured"))
+        for budget in BUDGETS:
+            best, built = fastest_within(res, budget), fastest_within(res, budget, built_only=True)
+            text = f"- fastest within {100 * budget:g} %: " + _best(best)
+            if best is not None and best.kind in SELF_KINDS:
+                text += "; built from it: " + _best(built)
+            lines.append(text)
         if skipped:
             lines.append("- skipped: " + "; ".join(skipped))
         s = res.seconds
@@ -800,7 +817,8 @@ def markdown(results: list[LadderResult]) -> str:
         lines.append("")
         out.append("\n".join(lines))
     st = results[0].settings if results else {}
-    out.append(f"Bold: on the Pareto front of (time per eval, E). E: {metrics.METRIC_NAME}, "
+    out.append(f"Bold: on the Pareto front of (time per eval, E), of all rungs or of those built from the "
+               f"material (all but `exact` / `reference`). E: {metrics.METRIC_NAME}, "
                f"{st.get('pairs', 0):,} pairs (seed {st.get('error_seed')}, independent of the builds); "
                f"rates: best of {st.get('repeats')} on {st.get('rate_pairs', 0):,} random queries, "
                f"{st.get('cores')} cores; eta at theta_o (deg), {st.get('eta_samples', 0):,} samples each."
@@ -808,8 +826,6 @@ def markdown(results: list[LadderResult]) -> str:
     return "\n".join(out) + "\n"
 
 
-def _floor(e: float) -> float:
-    return max(e, 1e-7)
 
 
 def plot_tradeoff(result: LadderResult, path) -> None:
@@ -824,6 +840,12 @@ def plot_tradeoff(result: LadderResult, path) -> None:
     fig, ax = plt.subplots(figsize=(8, 5.5), dpi=100)
     try:
         pts = _measured(result)
+        positive = [r.error for _, r in pts if r.error > 0]
+        floor = min(positive) / 10 if positive else 1e-7  # where E = 0 is drawn on a log axis
+
+        def _floor(e):
+            return max(e, floor)
+
         for kind in KINDS:
             sel = [(i, r) for i, r in pts if r.kind == kind]
             if not sel:
@@ -833,11 +855,13 @@ def plot_tradeoff(result: LadderResult, path) -> None:
             for _, r in sel:
                 ax.annotate(r.name + (" (E=0)" if r.error <= 0 else ""), (1e9 / r.eval_rate, _floor(r.error)),
                             textcoords="offset points", xytext=(4, 3), fontsize=7)
-        front = [result.rungs[i] for i in pareto_front(result)]
-        if front:
-            ax.step([1e9 / r.eval_rate for r in front], [_floor(r.error) for r in front], where="post",
-                    color="grey", linestyle="--", zorder=2, label="Pareto front")
-        for budget in (0.01, 0.001):
+        for built, style, label in ((False, "--", "Pareto front"),
+                                    (True, ":", "Pareto front of the built representations")):
+            front = [result.rungs[i] for i in pareto_front(result, built_only=built)]
+            if len(front) > 1 or (front and not built):
+                ax.step([1e9 / r.eval_rate for r in front], [_floor(r.error) for r in front], where="post",
+                        color="grey" if not built else "black", linestyle=style, zorder=2, label=label)
+        for budget in BUDGETS:
             ax.axhline(budget, color="lightgrey", linewidth=0.8, zorder=1)
         ax.set_xscale("log")
         ax.set_yscale("log")
@@ -1026,7 +1050,7 @@ def run_tradeoff(args) -> int:
     for path in written:
         print(f"wrote {path}", file=sys.stderr)
     for res in results:
-        for budget in (0.01, 0.001):
+        for budget in BUDGETS:
             best = fastest_within(res, budget)
             print(f"{res.material}: fastest within {100 * budget:g} %: "
                   + (f"{best.name} (E {100 * best.error:.3g} %)" if best else "none"), file=sys.stderr)
