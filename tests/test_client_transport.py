@@ -308,6 +308,35 @@ def test_error_bodies_are_read_up_to_a_bound(script):
     assert s.connections == 2
 
 
+def test_catalog_and_table_answers_are_read_up_to_max_answer_mb(script):
+    """With ``max_answer_mb=1``: a table answer declaring 3 MiB is refused from its head (the
+    connection dropped, the body never read), a chunked one is refused once it passes 1 MiB,
+    one of exactly 1 MiB is kept whole; then a query on a new connection is answered."""
+    big = b"t" * (3 << 20)
+    within = b"k" * (1 << 20)
+    piece = b"c" * (512 << 10)
+    chunked_body = b"".join(b"%x\r\n%s\r\n" % (len(piece), piece) for _ in range(4)) + b"0\r\n\r\n"
+    s, c = script((b"HTTP/1.1 200 OK\r\nContent-Length: %d\r\n\r\n" % len(big) + big, None, False),
+                  (b"HTTP/1.1 200 OK\r\nTransfer-Encoding: chunked\r\n\r\n" + chunked_body, None, False),
+                  (b"HTTP/1.1 200 OK\r\nContent-Length: %d\r\n\r\n" % len(within) + within, None, False),
+                  (answer(PDF), None, False), max_answer_mb=1)
+    with c:
+        with pytest.raises(ProtocolError, match="max_answer_mb"):
+            c.table("m", format="merl")
+        with pytest.raises(ProtocolError, match="max_answer_mb"):
+            c.table("m", format="merl")
+        assert c.table("m", format="merl") == within
+        np.testing.assert_array_equal(c.pdf("m", *ROWS), [0.5, 0.25])
+    assert s.connections == 3  # the two refused answers' connections were dropped
+
+
+@pytest.mark.parametrize("bad", [0, -1, "x", float("inf"), float("nan"), None])
+def test_max_answer_mb_must_be_a_positive_number(bad):
+    for cls in (Client, AsyncClient):
+        with pytest.raises(ValueError, match="max_answer_mb"):
+            cls("http://127.0.0.1:1", max_answer_mb=bad)
+
+
 def test_bytes_after_a_complete_answer_are_never_read_as_an_answer(script):
     """The server sends more than the answer's length (here what looks like a second
     answer, with a count that is no number). urllib3 reads no answer it did not ask for:

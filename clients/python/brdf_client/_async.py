@@ -22,12 +22,13 @@ class AsyncClient:
     """
 
     def __init__(self, url: str, token: str | None = None, timeout: float = 60.0, retries: int = common.RETRIES,
-                 chunk_rows: int = wire.DEFAULT_CHUNK, concurrency: int = 4):
+                 chunk_rows: int = wire.DEFAULT_CHUNK, concurrency: int = 4,
+                 max_answer_mb: float = common.ANSWER_LIMIT / (1 << 20)):
         if int(chunk_rows) < 1 or int(concurrency) < 1:
             raise ValueError(f"chunk_rows ({chunk_rows}) and concurrency ({concurrency}) must be at least 1")
         self.chunk_rows = int(chunk_rows)
         self._limit = asyncio.Semaphore(int(concurrency))
-        self._http = HTTP(url, token, timeout, retries, int(concurrency))
+        self._http = HTTP(url, token, timeout, retries, int(concurrency), common.answer_limit(max_answer_mb))
 
     async def aclose(self) -> None:
         self._http.close()

@@ -6,8 +6,10 @@ On top of what urllib3 checks, an answer is refused
 (``Content-Length`` beside ``Transfer-Encoding``, RFC 9112 section 6.3, or a transfer
 coding other than ``chunked``), when it is coded (the client asks for ``identity``), when
 it is an interim answer other than ``100 Continue`` (urllib3 reads no final answer after
-one), when a query's answer is not exactly the rows asked for, and an error body is read
-no further than :data:`ERROR_BODY_LIMIT`.
+one), when a query's answer is not exactly the rows asked for, and when any other answer
+(the catalog, a table file) declares or runs past the client's ``max_answer_mb``
+(:data:`ANSWER_LIMIT` by default: the server's own default bound on an answer); an error
+body is read no further than :data:`ERROR_BODY_LIMIT`.
 """
 
 from __future__ import annotations
@@ -26,6 +28,20 @@ RETRIES = 3
 BACKOFF_S = 0.1
 #: most bytes of an error answer's body that are read (the rest is left unread)
 ERROR_BODY_LIMIT = 1 << 20
+#: most bytes of an answer other than a query's (catalog, table file), unless the client is
+#: given another ``max_answer_mb``: the server's default ``BRDF_MAX_ANSWER_MB`` (256)
+ANSWER_LIMIT = 256 << 20
+
+
+def answer_limit(max_answer_mb) -> int:
+    """Bytes of ``max_answer_mb`` (a positive number of MiB); ValueError otherwise."""
+    try:
+        mb = float(max_answer_mb)
+    except (TypeError, ValueError):
+        raise ValueError(f"max_answer_mb must be a number of MiB, not {max_answer_mb!r:.40}") from None
+    if not mb > 0 or mb == float("inf"):
+        raise ValueError(f"max_answer_mb must be positive and finite, not {max_answer_mb!r:.40}")
+    return max(1, int(mb * (1 << 20)))
 
 
 def base_url(url: str) -> str:
@@ -87,13 +103,18 @@ class Reading:
     An error answer (status >= 400) is kept up to :data:`ERROR_BODY_LIMIT` bytes. A query's
     answer, when ``slot(headers, declared_length)`` is given, is checked against the rows
     sent and read straight into the memory that slot returns, and may not run past it.
-    Any other answer is kept whole.
+    Any other answer is kept whole if it is at most ``limit`` bytes, and refused before its
+    body is read when it declares more.
     """
 
-    def __init__(self, response: urllib3.BaseHTTPResponse, method: str, path: str, slot=None):
-        self.status, self.method, self.path = response.status, method, path
+    def __init__(self, response: urllib3.BaseHTTPResponse, method: str, path: str, slot=None,
+                 limit: int = ANSWER_LIMIT):
+        self.status, self.method, self.path, self.limit = response.status, method, path, int(limit)
         declared = declared_length(response.headers)
         self.into = None
+        if self.status < 400 and slot is None and declared is not None and declared > self.limit:
+            raise ProtocolError(f"{method} {path}: an answer of {declared} bytes, over the client's "
+                                f"limit of {self.limit} (max_answer_mb)")
         if 100 <= self.status < 200:
             raise ProtocolError(f"{method} {path}: an interim answer {self.status} (no final answer is read after it)")
         if self.status < 400 and slot is not None:
@@ -115,7 +136,11 @@ class Reading:
                 raise ProtocolError(f"{self.method} {self.path}: answer longer than the {size} bytes of the rows sent")
             return b""
         if self.status < 400:
-            return response.read()
+            kept = response.read(self.limit)
+            if len(kept) == self.limit and response.read(1):
+                raise ProtocolError(f"{self.method} {self.path}: an answer over the client's limit of "
+                                    f"{self.limit} bytes (max_answer_mb)")
+            return kept
         kept = response.read(ERROR_BODY_LIMIT)
         cut = len(kept) == ERROR_BODY_LIMIT and bool(response.read(1))
         raise from_answer(self.status, kept, self.method, self.path, cut)

@@ -72,8 +72,9 @@ class HTTP:
     """Requests to one base URL, each sent and read in the calling thread (the async
     client calls it from worker threads)."""
 
-    def __init__(self, url: str, token: str | None, timeout: float, retries: int, connections: int):
-        self.base, self.retries = common.base_url(url), int(retries)
+    def __init__(self, url: str, token: str | None, timeout: float, retries: int, connections: int,
+                 answer_limit: int = common.ANSWER_LIMIT):
+        self.base, self.retries, self.answer_limit = common.base_url(url), int(retries), int(answer_limit)
         self.headers = common.headers(token)
         self.timeout = urllib3.Timeout(connect=timeout, read=timeout)
         self.manager = pool_manager(self.base, connections)
@@ -95,7 +96,7 @@ class HTTP:
                                                 timeout=self.timeout, retries=False, redirect=False,
                                                 preload_content=False, decode_content=False)
                 try:
-                    return reading(response, method, path).read(response)
+                    return reading(response, method, path, limit=self.answer_limit).read(response)
                 except BaseException:
                     response.close()  # with its connection: what is left unread is never read as an answer
                     raise

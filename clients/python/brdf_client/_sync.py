@@ -28,14 +28,19 @@ class Client:
     concurrency : requests of one split batch in flight at a time, each on its own
         connection, so that packing, transport and the server's work of consecutive
         requests overlap (1: one after another).
+    max_answer_mb : most MiB of an answer other than a query's (the catalog, a table
+        file; 256, the server's default bound): a larger one is a ProtocolError, refused
+        before its body is read when its length is declared. A query's answer must be
+        exactly the rows asked for.
     """
 
     def __init__(self, url: str, token: str | None = None, timeout: float = 60.0, retries: int = common.RETRIES,
-                 chunk_rows: int = wire.DEFAULT_CHUNK, concurrency: int = 2):
+                 chunk_rows: int = wire.DEFAULT_CHUNK, concurrency: int = 2,
+                 max_answer_mb: float = common.ANSWER_LIMIT / (1 << 20)):
         if int(chunk_rows) < 1 or int(concurrency) < 1:
             raise ValueError(f"chunk_rows ({chunk_rows}) and concurrency ({concurrency}) must be at least 1")
         self.chunk_rows, self.concurrency = int(chunk_rows), int(concurrency)
-        self._http = HTTP(url, token, timeout, retries, self.concurrency)
+        self._http = HTTP(url, token, timeout, retries, self.concurrency, common.answer_limit(max_answer_mb))
         self._pool: ThreadPoolExecutor | None = None
         self._pool_lock = threading.Lock()
 
