@@ -29,15 +29,17 @@ for growing by ``growth`` (at least one bin, at most ``max_bins``), and by ``gro
 squared where one step does not lower E (one step may move a bin edge onto the worse side
 of a sharp peak), and the current shape with the other mapping is one more; each
 candidate is baked with :func:`brdf.tabulate.tables.bake.centre_values` (one vectorised
-evaluation of the source at the bin centres) and its E measured on the search pairs, whose source values are evaluated once. The candidate with the largest fall of E per
-added byte is taken (a change of mapping at the same shape costs no byte, and is taken
-whenever it lowers E; when no candidate lowers E, the one with the lowest E is taken, so
-that the search cannot stall on noise). Once the search E is within the target, E is
-measured on ``pairs`` fresh pairs; the table is returned only if that confirmed E is within
-the target too, and otherwise the search goes on. A candidate (shape, mapping) is baked at
-most once. Growing greedily may leave an axis larger than the final shape needs: once E
-is confirmed, axes are shrunk while the search E stays within the target (the smaller
-table kept only if its confirmed E is within the target too). If every axis reaches ``max_bins`` first, :class:`ValueError` names the best E.
+evaluation of the source at the bin centres) and its E measured on the search pairs, whose
+source values are evaluated once. The candidate with the largest fall of E per added byte
+is taken (a change of mapping at the same shape costs no byte, and is taken whenever it
+lowers E; when no candidate lowers E, the one with the lowest E is taken, so that the
+search cannot stall on noise). Once the search E is within the target, E is measured on
+``pairs`` fresh pairs; the table is returned only if that confirmed E is within the target
+too, and otherwise the search goes on. A candidate (shape, mapping) is baked at most once.
+Growing greedily may leave an axis larger than the final shape needs: once E is confirmed,
+axes are shrunk while the search E stays within the target (the smaller table kept only if
+its confirmed E is within the target too). If every axis reaches ``max_bins`` first,
+:class:`ValueError` names the best E reached.
 
 This is a greedy coordinate search in the spirit of adaptive tabulation of measured BRDFs
 (e.g. the per-axis parameterisations compared by Rusinkiewicz 1998, "A New Change of
