@@ -425,3 +425,6 @@ def add_commands(sub: argparse._SubParsersAction, resolver: Resolver | None = No
     from .fit_analytic import add_command as add_fit_analytic
 
     add_fit_analytic(sub)
+    from .choose import add_command as add_choose
+
+    add_choose(sub)
