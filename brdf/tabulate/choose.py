@@ -591,3 +591,71 @@ PARAMS_DESCRIBED = [
 def registry_info() -> dict:
     """What :func:`brdf.models.list_models` publishes of ``"auto"``."""
     return {"description": DESCRIPTION, "energy_conserving": False, "parameters": PARAMS_DESCRIBED}
+
+
+# -- the command line ------------------------------------------------------------------------
+def run_command(args) -> int:
+    """``brdf choose SOURCE --max-error E``: choose (or read the stored choice) and print it."""
+    from .cli import UsageError
+    from .ladder import resolve_sources
+
+    try:
+        found = resolve_sources([args.source])
+        if len(found) != 1:
+            raise ValueError(f"{args.source}: holds {len(found)} materials; choose takes exactly one")
+        source = found[0][1]
+        if isinstance(source, str):  # a table file
+            source = {"model": "table", "path": os.path.abspath(source)}
+        try:
+            max_error = float(args.max_error)
+        except ValueError:
+            raise ValueError(f"--max-error: expected a number in (0, 1), got {args.max_error!r}") from None
+        spec = {"model": "auto", "source": source, "max_error": max_error, "optimize": args.optimize}
+        if args.pairs is not None:
+            spec["pairs"] = _int_arg(args.pairs, "--pairs")
+        if args.consider is not None:
+            spec["consider"] = [k.strip() for k in args.consider.split(",") if k.strip()]
+        record = choose(spec, cache_dir=args.cache_dir)
+    except ValueError as e:
+        raise UsageError(str(e).splitlines()[0] if str(e) else "bad input") from None
+    d = describe(record)
+    d["cached"] = record.get("cached", False)
+    if args.json:
+        print(json.dumps(d, indent=1))
+        return 0
+    shape = "x".join(map(str, d["shape"])) + f" {d['interpolation']}" if d["shape"] else d["fit_model"] or ""
+    print(f"{args.source}: {d['representation']} {shape}".rstrip()
+          + f", E = {100 * d['error']:.4f} % (<= {100 * d['error_upper']:.4f} % at {d['confidence']:.0%}), "
+          f"{d['bytes']} bytes, {d['rate_M_per_s']['eval']:g} M eval/s, {d['rate_M_per_s']['sample']:g} M sample/s"
+          + (" (stored choice)" if d["cached"] else ""))
+    print(d["note"])
+    for c in d["considered"]:
+        what = c["kind"] + (" " + "x".join(map(str, c["shape"])) if c.get("shape") else "") + (
+            f" {c['interpolation']}" if c.get("interpolation") else "") + (f" {c['fit_model']}" if c.get("fit_model")
+                                                                           else "")
+        err = f"  E {100 * c['error']:.4f} % (<= {100 * c['error_upper']:.4f} %)" if "error" in c else ""
+        print(f"  {what}: {c['status']}{err}")
+    return 0
+
+
+def _int_arg(text, flag: str) -> int:
+    try:
+        return int(text)
+    except (TypeError, ValueError):
+        raise ValueError(f"{flag}: expected an integer, got {text!r}") from None
+
+
+def add_command(sub) -> None:
+    """Register ``brdf choose`` on the ``brdf`` subcommands."""
+    p = sub.add_parser("choose", help="choose the cheapest representation of a source within an error budget",
+                       description="Resolve {\"model\": \"auto\", \"source\": SOURCE, \"max_error\": E, \"optimize\": "
+                                   "O}: measure candidates (tables, adaptive tables, analytic fits, the source) in "
+                                   "order of cost and print the one chosen, with its E and 95 % upper bound.")
+    p.add_argument("source", metavar="SOURCE", help="catalog id, .json material, .binary/.exr table, or material id")
+    p.add_argument("--max-error", dest="max_error", required=True, metavar="E", help="budget of E, in (0, 1)")
+    p.add_argument("--optimize", default="eval", metavar="O", help="eval | sample | memory (default eval)")
+    p.add_argument("--pairs", default=None, metavar="N", help=f"pairs of each measured E (default {DEFAULT_PAIRS})")
+    p.add_argument("--consider", default=None, metavar="K,K", help="kinds: " + ",".join(KINDS) + " (default all)")
+    p.add_argument("--cache-dir", dest="cache_dir", default=None, metavar="DIR", help="folder of stored choices")
+    p.add_argument("--json", action="store_true", help="print the whole description as JSON")
+    p.set_defaults(func=run_command)
