@@ -269,3 +269,38 @@ def test_bad_input_exits_2_with_one_line(tmp_path, capsys, argv, message):
     assert rc == 2
     assert len(err) == 1 and message in err[0]
     assert not out.exists()
+
+
+def test_terminated_run_leaves_no_file_and_no_temporary(tmp_path):
+    """SIGTERM in the middle of a neural fit: exit 130, no output, the rung files removed."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    pytest.importorskip("torch")
+    out, tmp = tmp_path / "out", tmp_path / "tmp"
+    tmp.mkdir()
+    proc = subprocess.Popen([sys.executable, "-m", "brdf.service.cli", "tradeoff", "white-lambert", "--out", str(out),
+                             "--rungs", "exact", "neural-64x64", "--pairs", "4096"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "TMPDIR": str(tmp)})
+    try:
+        deadline = time.monotonic() + 240
+        seen = []
+        for line in proc.stderr:  # progress lines, until the fit starts
+            seen.append(line)
+            if "neural-64x64: build" in line or time.monotonic() > deadline:
+                break
+        assert any("neural-64x64: build" in line for line in seen), seen
+        assert any(p.name.startswith("brdf-ladder-") for p in tmp.iterdir())  # the run's own folder
+        proc.send_signal(signal.SIGTERM)
+        rest = proc.communicate(timeout=120)[1]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 130, rest
+    assert "interrupted; nothing written" in rest
+    assert not out.exists() or os.listdir(out) == []
+    assert os.listdir(tmp) == []

@@ -1012,6 +1012,22 @@ def resolve_sources(sources) -> list[tuple[str, object]]:
     return out
 
 
+def _terminate_as_interrupt():
+    """SIGTERM (a ``kill``, a CI timeout) raises KeyboardInterrupt from here on, so that a
+    terminated run, like an interrupted one, removes its temporary files and leaves no
+    output; returns a function that puts the previous handler back."""
+    import signal
+    import threading
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    if threading.current_thread() is not threading.main_thread():
+        return lambda: None
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    return lambda: signal.signal(signal.SIGTERM, previous)
+
+
 def run_tradeoff(args) -> int:
     """``brdf tradeoff SOURCE...``: the ladder of each source, written into ``--out``."""
     from .cli import UsageError
@@ -1036,6 +1052,7 @@ def run_tradeoff(args) -> int:
         print(f"tradeoff: {text}", file=sys.stderr, flush=True)
 
     results = []
+    restore = _terminate_as_interrupt()
     try:
         for m, rungs in zip(materials, ladders):
             results.append(run_ladder(m, rungs, pairs=pairs, seed=args.seed, service=args.service,
@@ -1047,6 +1064,8 @@ def run_tradeoff(args) -> int:
     except Exception as e:  # noqa: BLE001 - one line, and no partial output
         print(f"brdf: tradeoff failed ({type(e).__name__}: {str(e)[:300]}); nothing written", file=sys.stderr)
         return 1
+    finally:
+        restore()
     for path in written:
         print(f"wrote {path}", file=sys.stderr)
     for res in results:
