@@ -196,3 +196,30 @@ def test_every_available_kind_is_considered_and_the_choice_holds(monkeypatch, so
         assert d["representation"] == ("analytic" if source is WARD_PLUS_LAMBERT else "table")
         if source is WARD_PLUS_LAMBERT:
             assert brdf.spec["model"] == "ward"
+
+
+@pytest.mark.parametrize("args", [
+    ["--max-error", "0"], ["--max-error", "1"], ["--max-error", "-1"], ["--max-error", "x"],
+    ["--max-error", "0.1", "--optimize", "speed"], ["--max-error", "0.1", "--pairs", "many"],
+    ["--max-error", "0.1", "--consider", "fast"],
+])
+def test_the_command_exits_2_on_bad_input(args, capsys, choices):
+    from brdf.service.cli import main
+
+    assert main(["choose", "white-lambert", *args, "--cache-dir", str(choices)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "error" in err
+    assert not choices.exists()
+
+
+def test_the_command_prints_the_choice(tmp_path, capsys, choices):
+    from brdf.service.cli import main
+
+    spec = tmp_path / "m.json"
+    spec.write_text(json.dumps({"id": "smooth", "spec": SMOOTH}))
+    args = ["choose", str(spec), "--max-error", "0.02", "--pairs", str(PAIRS), "--consider", "table", "--json"]
+    assert main(args) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["representation"] == "table" and d["error_upper"] <= 0.02 and not d["cached"]
+    assert main(args) == 0 and json.loads(capsys.readouterr().out)["cached"]
+    assert main(["choose", "nosuch-material", "--max-error", "0.1"]) == 2
