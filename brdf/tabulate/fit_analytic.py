@@ -21,7 +21,8 @@ with one and two lobes, to the MERL measurements. Here:
   :func:`brdf.tabulate.metrics.projected_rmse`): r = sqrt(w) (f' - f) cos theta_i
   cos theta_o / R per pair and channel, R the RMS of the weighted reference, over pairs
   whose wo is uniform on the hemisphere and whose wi is drawn from a defensive mixture
-  (half uniform, half GGX lobes of alpha 0.02, 0.08 and 0.3 about the mirror direction);
+  (half uniform, half GGX lobes of alpha 0.004, 0.02, 0.08 and 0.3 about the mirror
+  direction);
   w = (1 / 2 pi) / q(wi | wo) makes mean(r^2) an unbiased estimate of the channel-wise
   E^2 that resolves sharp peaks far better than uniform pairs would. Not a log-space fit.
 * optimiser: :func:`scipy.optimize.least_squares` (trust region reflective, the ``fit``
@@ -31,7 +32,8 @@ with one and two lobes, to the MERL measurements. Here:
   Jacobian is exact for the colour parameters and a forward difference of the one lobe
   concerned for the others. Each of ``starts`` starts (deterministic from ``seed``: the
   first a fixed spread of roughnesses, the others drawn log-uniformly) sets its colours
-  by non-negative least squares for its shapes; the start with the lowest final loss wins.
+  by non-negative least squares for its shapes and is optimised for a few evaluations;
+  the one with the lowest loss then goes on to convergence and is kept.
 * the stated error E is measured by :func:`brdf.tabulate.metrics.projected_rmse` on
   ``error_pairs`` uniform pairs from a seed stream other than the fitting pairs'
   (:func:`fit_seed_sequence`, :func:`error_seed`), on the spec as written (rounded).
@@ -69,9 +71,10 @@ RESIDUALS = ("cosine-weighted values per channel, relative to the reference's RM
 #: seed-stream tags: fitting pairs, starts and the error's pairs never share a stream
 _FIT_STREAM, _START_STREAM, _ERROR_STREAM = 0xF17, 0x57A, 0xE77
 #: the GGX roughnesses of the fitting pairs' importance mixture
-_MIXTURE_ALPHAS = (0.02, 0.08, 0.3)
-#: optimiser evaluations per start
+_MIXTURE_ALPHAS = (0.004, 0.02, 0.08, 0.3)
+#: optimiser evaluations of the best start in all, and of every start while scouting
 _MAX_NFEV = 60
+_SCOUT_NFEV = 15
 _LOG_FLOOR = math.log(1e-6)
 #: significant digits of the parameters written to the spec
 _DIGITS = 6
@@ -436,7 +439,7 @@ def _blocks(model, lobes, evaluator, channels, count):
 def _start_roughness(lobes, k, rng):
     if k == 0:  # a fixed spread: 0.1 for one lobe, 0.03 .. 0.4 for several
         return [0.1] if lobes == 1 else list(np.geomspace(0.03, 0.4, lobes))
-    return sorted(float(np.exp(rng.uniform(math.log(0.01), math.log(0.6)))) for _ in range(lobes))
+    return sorted(float(np.exp(rng.uniform(math.log(0.003), math.log(0.6)))) for _ in range(lobes))
 
 
 def _colours_by_nnls(bases, target, sw):
@@ -578,18 +581,26 @@ def fit_analytic(source, model: str, lobes: int = 1, seed: int = 0, pairs: int =
             cols += [(d * weight).ravel() for d in b.derivatives(xb, v)]
         return np.column_stack(cols)
 
+    def solve(x0, nfev):
+        res = least_squares(residuals, x0, jac=jacobian, bounds=(lo, hi), method="trf", loss=loss,
+                            f_scale=1.0, x_scale="jac", max_nfev=nfev, xtol=1e-8, ftol=1e-8,
+                            tr_solver="lsmr")
+        return 2.0 * float(res.cost) / res.fun.size, res
+
+    # every start is scouted for a few evaluations; the best one goes on to convergence
     rng = np.random.default_rng(np.random.SeedSequence([seed, _START_STREAM]))
+    scout = min(max_nfev, _SCOUT_NFEV)
     best, losses = None, []
     for k in range(starts):
         x0 = np.clip(_initial_x(blocks, model, lobes, k, rng, target, sw, evaluator, channels, pairs),
                      lo + 1e-9, hi - 1e-9)
-        res = least_squares(residuals, x0, jac=jacobian, bounds=(lo, hi), method="trf", loss=loss,
-                            f_scale=1.0, x_scale="jac", max_nfev=max_nfev, xtol=1e-8, ftol=1e-8,
-                            tr_solver="lsmr")
-        value = 2.0 * float(res.cost) / res.fun.size
+        value, res = solve(x0, scout)
         losses.append(value)
         if best is None or value < best[0]:
-            best = (value, res.x)
+            best = (value, res)
+    if best[1].status == 0 and max_nfev > scout:  # stopped by the evaluation budget
+        best = min(best, solve(best[1].x, max_nfev - scout), key=lambda t: t[0])
+    best = (best[0], best[1].x)
     spec = _assemble(model, lobes, blocks, best[1], channels, wavelengths)
     seconds = time.perf_counter() - began
     began = time.perf_counter()
