@@ -203,7 +203,9 @@ EXTREMES: dict[str, tuple[dict, ...]] = {
 }
 
 #: registered names deliberately not exercised by this harness, with the reason
-EXEMPT: dict[str, str] = {}
+EXEMPT: dict[str, str] = {
+    "auto": "resolves to another registered representation (a table, a fit, the source), each cased itself",
+}
 
 
 def registered() -> set[str]:
