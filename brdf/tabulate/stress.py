@@ -61,8 +61,15 @@ What is counted (each count is a defect; the tolerances are those of
     the bound.
 
 The reference checks (the quadrature, the unit-sphere geometry) are numpy code of this
-module, independent of the models' own math. ``brdf stress`` (:func:`add_command`) runs it
-from the command line.
+module, independent of the models' own math.
+
+    brdf stress [SOURCE...] [--json] [--out FILE] [--pairs N] [--huge-rows N] [--seed S]
+
+(:func:`add_command`) stresses every model of the registry, or the SOURCEs, resolved as
+``brdf bake`` resolves them (a material ``.json``, a ``.binary``/``.exr`` table, a material
+or catalog id) or an ``.onnx`` fit; prints the markdown report (``--json``: the JSON) or
+writes it atomically to ``--out``. Exit status 1 on any defect (or a default spec that
+could not be built), 0 when clean, 2 on bad input with a one-line message.
 """
 
 from __future__ import annotations
@@ -260,7 +267,7 @@ class StressReport:
             f"margin {s['mc_sigmas']:g} standard errors + {s['quad_tol']:g}); pdf and weight relative "
             f"tolerance {s['sample_rtol']:g}; reciprocity relative tolerance {s['reciprocity_rtol']:g} "
             f"({', '.join(f'{k} {v:g}' for k, v in s['reciprocity_rtol_by_model'].items())}); huge batch "
-            f"{s['huge_rows']} rows in chunks of {s['chunk_rows']}, peak within "
+            f"{s['huge_rows']} rows in chunks of {s['chunk_rows']} ({s['huge_batch']}), peak within "
             f"{s['memory_per_chunk_row']} bytes per chunk row; seed {s['seed']}.",
             "",
             "| BRDF | " + " | ".join(short[k] for k in COUNTS) + " | defects | max reciprocity error "
@@ -687,8 +694,8 @@ def run_stress(specs: list | None = None, pairs: int = PAIRS, seed: int = 0, *, 
 
     ``pairs``: random pairs and samples per view; ``names``: a label per spec; ``huge_rows``:
     rows of the chunked huge batch (default :data:`HUGE_ROWS`; in a default run only the
-    first spec of each model runs it, the others' corners add nothing a batch of random
-    rows would find that the adversarial rows did not); ``progress(name)`` is called before
+    first BRDF of each class runs it: the huge batch checks that a class answers a batch
+    chunk by chunk in bounded memory, which its parameters do not change); ``progress(name)`` is called before
     each BRDF. A spec that does not build is listed under ``skipped`` with the reason.
     """
     from brdf import models
@@ -710,7 +717,7 @@ def run_stress(specs: list | None = None, pairs: int = PAIRS, seed: int = 0, *, 
                 "sample_rtol": SAMPLE_RTOL, "weight_atol": WEIGHT_ATOL, "reciprocity_rtol": RECIPROCITY_RTOL,
                 "reciprocity_rtol_by_model": dict(RECIPROCITY_RTOL_BY_MODEL), "huge_rows": huge,
                 "chunk_rows": chunk_rows, "memory_per_chunk_row": MEMORY_PER_CHUNK_ROW,
-                "huge_batch": "first spec of each model" if default else "every spec"}
+                "huge_batch": "first BRDF of each class" if default else "every BRDF"}
     report = StressReport([], settings)
     seen = set()
     with tempfile.TemporaryDirectory(prefix="brdf-stress-") as folder:
@@ -723,9 +730,9 @@ def run_stress(specs: list | None = None, pairs: int = PAIRS, seed: int = 0, *, 
             except (ValueError, ImportError, OSError) as e:
                 report.skipped.append({"name": name, "spec": spec, "reason": f"{type(e).__name__}: {e}"})
                 continue
-            model = spec.get("model") if isinstance(spec, dict) else None
-            rows = huge if (not default or model not in seen) else 0
-            seen.add(model)
+            kind = type(brdf)  # "auto" resolves to another representation: one huge batch per kind
+            rows = huge if (not default or kind not in seen) else 0
+            seen.add(kind)
             report.models.append(stress_one(name, spec, brdf, pairs, seed, rows, chunk_rows))
             del brdf
     return report
