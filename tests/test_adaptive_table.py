@@ -144,3 +144,15 @@ def test_cli_max_error(tmp_path, capsys):
         assert main(["bake", str(src), "--out", out, *args]) == 2
         err = capsys.readouterr().err.strip()
         assert len(err.splitlines()) == 1 and "--max-error" in err, err
+
+
+def test_recorded_pair_stream_reproduces_the_confirmed_error(rough):
+    """The file's record names the confirming pairs: measuring on them gives E again."""
+    import re
+
+    m = re.fullmatch(r"SeedSequence\(\[(\d+), (\d+)\]\)\.spawn\(2\)\[1\]", rough.error["adaptive"]["pair_stream"])
+    assert m, rough.error["adaptive"]["pair_stream"]
+    stream = np.random.SeedSequence([int(m.group(1)), int(m.group(2))]).spawn(2)[1]
+    wi, wo = metrics.random_pairs(rough.adaptive.pairs, seed=stream)
+    e = metrics.projected_rmse_values(rough.eval(wi, wo), models.from_spec(ROUGH).eval(wi, wo), wi, wo)
+    assert e == pytest.approx(rough.adaptive.error, rel=1e-12)

@@ -127,7 +127,37 @@ def markdown(rows: list[dict], wanted: int) -> str:
         lines.append(f"theta_d >= 60 deg holds {100 * ok[0]['grazing_pair_share']:.0f} % of the uniform pairs; "
                      "the column before the last says how much of each adaptive table's E^2 comes "
                      "from there, where a warp of theta_d would put more bins.")
+    lines.append(LIMITS)
     return "\n".join(lines)
+
+
+LIMITS = """
+## What limits it
+
+* **Sharp materials gain most.** Where the MERL grid's E comes from the specular peak
+  (theta_h near 0), the search spends its bins on theta_h and leaves theta_d and phi_d
+  coarse; the fixed grid's 90 x 180 bins per theta_h are mostly wasted there.
+* **Smooth materials gain least, because MERL's own E is already small for them.** The
+  linear lookup's error falls like the square of the bin width on each axis, so at the
+  same E ten times fewer bytes needs the fixed grid to be wasteful on some axis; where
+  the error is spread over all three axes (felt, paints), it is not, and the search finds
+  a few times fewer bytes, not ten.
+* **theta_d stays linear.** A warp of theta_d would need a new mapping in the compiled
+  lookup kernels (`brdf/tabulate/tables/lookup.py`, the service's hot path), in the bin
+  centres, the sampler and the EXR header; it is not offered. The column "adaptive E^2 at
+  theta_d >= 60 deg" shows where it would help: a material whose error there is much
+  larger than the pairs' share would get the same E from fewer theta_d bins.
+* **The estimate of E is noisy for sharp materials.** A few pairs near the peak carry
+  most of E, so E on 2^18 search pairs, on the 2^20 confirming pairs and on the
+  re-measurement differ by 10-20 %. The search stops on the search E and returns only a
+  table whose confirmed E is within the target, so the confirmed E of a sharp material
+  often lies well under the target: bytes a less noisy estimator would save.
+* **Greedy.** Each step grows one axis by 1.25 (or 1.25^2); the shrink pass afterwards
+  undoes growth a later step made unnecessary, but nothing proves the grid the smallest.
+* **EXR files need no new header.** `brdfShape` and `brdfThetaHalf` already give any
+  grid; the search's record (target, pairs, steps) rides in `brdfErrorInfo`, so older
+  readers read adaptive tables and adaptive readers read old files.
+"""
 
 
 def main(argv=None) -> int:

@@ -71,6 +71,8 @@ SEARCH_PAIRS = 1 << 18
 #: largest bins per axis the search may reach
 MAX_AXIS_BINS = 256
 GROWTH = 1.25
+#: second entropy word of the pair streams (search, confirmation), apart from metrics' seeds
+_STREAM = 0x41445054
 
 
 def table_bytes(shape, channels: int) -> int:
@@ -123,7 +125,7 @@ class _Search:
 
     def __init__(self, brdf, pairs, search_pairs, seed):
         self.brdf = brdf
-        streams = np.random.SeedSequence([int(seed), 0x41445054]).spawn(2)
+        streams = np.random.SeedSequence([int(seed), _STREAM]).spawn(2)
         self.search = self._pairs(search_pairs, streams[0])
         self.confirm_seed = streams[1]
         self.pairs = int(pairs)
@@ -270,7 +272,9 @@ def _finish(table, brdf, target, shape, theta_h, confirmed, s, history, seed) ->
         "value": confirmed,
         # the file records what was asked and found (the step history stays in memory)
         "adaptive": {"max_error": target, "search_pairs": result.search_pairs, "steps": len(history),
-                     "bakes": s.bakes, "theta_d": "linear"},
+                     "bakes": s.bakes, "theta_d": "linear",
+                     # the pairs: metrics.random_pairs(pairs, seed=this stream)
+                     "pair_stream": f"SeedSequence([{int(seed)}, {_STREAM}]).spawn(2)[1]"},
     }
     table.spec = {"model": "table", "source": describe_source(brdf), "max_error": target}
     return table
