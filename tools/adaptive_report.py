@@ -7,7 +7,7 @@ with that E as its target, and compare the bytes. Both tables' E are also re-mea
 common set of pairs independent of every set used to build or confirm either.
 
     python tools/adaptive_report.py [--materials ID,ID] [--out docs/adaptive-tables.md]
-                                    [--json FILE]
+                                    [--json FILE] [--render FILE]
 
 Each material's figures are printed as they come, and the JSON (if asked) is rewritten after
 each, so that a run stopped early keeps what it measured.
@@ -165,12 +165,18 @@ def main(argv=None) -> int:
     p.add_argument("--materials", default=None, help="comma-separated catalog ids (default: every merl-*)")
     p.add_argument("--out", default=None, help="write the markdown table here (default: print it)")
     p.add_argument("--json", default=None, help="write every figure here")
+    p.add_argument("--render", default=None, metavar="JSON",
+                   help="measure nothing: write the markdown of the figures in this --json file")
     args = p.parse_args(argv)
     todo = real_materials()
     if args.materials:
         wanted = set(args.materials.split(","))
         todo = [m for m in todo if m[0] in wanted]
     rows = []
+    if args.render:
+        with open(args.render) as f:
+            rows = json.load(f)
+        todo = []
     for material_id, source in todo:
         rows.append(measure(material_id, source))
         print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
