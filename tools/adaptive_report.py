@@ -142,11 +142,19 @@ LIMITS = """
   same E ten times fewer bytes needs the fixed grid to be wasteful on some axis; where
   the error is spread over all three axes (felt, paints), it is not, and the search finds
   a few times fewer bytes, not ten.
-* **theta_d stays linear.** A warp of theta_d would need a new mapping in the compiled
-  lookup kernels (`brdf/tabulate/tables/lookup.py`, the service's hot path), in the bin
-  centres, the sampler and the EXR header; it is not offered. The column "adaptive E^2 at
-  theta_d >= 60 deg" shows where it would help: a material whose error there is much
-  larger than the pairs' share would get the same E from fewer theta_d bins.
+* **theta_d stays linear.** The column "adaptive E^2 at theta_d >= 60 deg" shows that for
+  most materials most of the remaining error lies at grazing theta_d (Fresnel), where only
+  11 % of the pairs are. A warp of theta_d would need a new mapping in the compiled lookup
+  kernels (`brdf/tabulate/tables/lookup.py`, the service's hot path), in the bin centres,
+  the sampler and the EXR header, so it is not offered; `tools/adaptive_theta_d_warp.py`
+  emulates one, theta_d = pi/2 (1 - (1 - u)^p), through the existing kernel to see what it
+  would buy. On 2^19 pairs: alum-bronze at 148 x 37 x 24 has E 1.60 % linear, 1.22 % at
+  p = 1.5 and 1.01 % at p = 2 (at 148 x 75 x 24: 0.61, 0.56, 0.56 %); chrome at
+  118 x 8 x 8 has 5.4, 4.1 and 4.0 %, but at its chosen 118 x 24 x 8 only 1.72, 1.59,
+  1.50 %; pink felt gets worse (0.107 % linear, 0.118 % at p = 2 at 75 x 118 x 75). So a
+  warp would save roughly a quarter to a third of the theta_d bins of the metals at their
+  targets, not a factor that changes the count of materials at 10x, and it would have to
+  be chosen per material (the search could choose p as it chooses the theta_h mapping).
 * **The estimate of E is noisy for sharp materials.** A few pairs near the peak carry
   most of E, so E on 2^18 search pairs, on the 2^20 confirming pairs and on the
   re-measurement differ by 10-20 %. The search stops on the search E and returns only a
