@@ -151,10 +151,11 @@ LIMITS = """
   would buy. On 2^19 pairs: alum-bronze at 148 x 37 x 24 has E 1.60 % linear, 1.22 % at
   p = 1.5 and 1.01 % at p = 2 (at 148 x 75 x 24: 0.61, 0.56, 0.56 %); chrome at
   118 x 8 x 8 has 5.4, 4.1 and 4.0 %, but at its chosen 118 x 24 x 8 only 1.72, 1.59,
-  1.50 %; pink felt gets worse (0.107 % linear, 0.118 % at p = 2 at 75 x 118 x 75). So a
-  warp would save roughly a quarter to a third of the theta_d bins of the metals at their
-  targets, not a factor that changes the count of materials at 10x, and it would have to
-  be chosen per material (the search could choose p as it chooses the theta_h mapping).
+  1.50 %; pink felt gets worse (0.107 % linear, 0.118 % at p = 2 at 75 x 118 x 75). With E
+  falling like the square of the bin count, the same E takes 5 to 20 % fewer theta_d bins
+  with the warp on the metals (the less, the finer the grid: about 5 % at their targets),
+  and none on felt: not a factor that changes how many materials reach 10x, and one that
+  would have to be chosen per material (as the search chooses the theta_h mapping).
 * **The estimate of E is noisy for sharp materials.** A few pairs near the peak carry
   most of E, so E on 2^18 search pairs, on the 2^20 confirming pairs and on the
   re-measurement differ by 10-20 %. The search stops on the search E and returns only a
