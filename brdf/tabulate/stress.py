@@ -592,8 +592,9 @@ def _ends(p: dict, end: int):
 
 
 def _analytic_specs(m: dict) -> list[tuple[str, dict]]:
-    """The default spec, the corners with every ranged parameter at its low / high end
-    (for each choice of a choice parameter), a spectral spec and the :data:`EXTRA` corners."""
+    """The default spec, the corners with every ranged parameter at its low / high end and
+    a mixed one (reflectances high, the rest low), for each choice of a choice parameter,
+    a spectral spec and the :data:`EXTRA` corners."""
     name = m["model"]
     params = [p for p in m["parameters"] if p["name"] != "wavelengths"]
     base = {"model": name, **BASES.get(name, {})}
@@ -603,12 +604,15 @@ def _analytic_specs(m: dict) -> list[tuple[str, dict]]:
     out = [("default", base)]
     for p in choices or [None]:
         for c in (p["choices"] if p else [None]):
-            for end, label in ((0, "lo"), (1, "hi")):
+            # lo / hi: every ranged parameter at its low / high end; mixed: those of range
+            # [0, 1] (reflectances, weights) at 1 and the others (roughness, exponents,
+            # indices) low, so that the roughness ends are not multiplied by 0
+            for label, ends in (("lo", (0, 0)), ("hi", (1, 1)), ("mixed", (0, 1))):
                 spec = dict(base)
                 if p is not None:
                     spec[p["name"]] = c
                 for q in ranged:  # each end the model accepts together with those before it
-                    trial = {**spec, q["name"]: _ends(q, end)}
+                    trial = {**spec, q["name"]: _ends(q, ends[list(q["range"]) == [0.0, 1.0]])}
                     if _builds(trial):
                         spec = trial
                 out.append((f"{label}" + (f"-{c}" if c else ""), spec))
