@@ -223,3 +223,17 @@ def test_the_command_prints_the_choice(tmp_path, capsys, choices):
     assert d["representation"] == "table" and d["error_upper"] <= 0.02 and not d["cached"]
     assert main(args) == 0 and json.loads(capsys.readouterr().out)["cached"]
     assert main(["choose", "nosuch-material", "--max-error", "0.1"]) == 2
+
+
+@pytest.mark.skipif("adaptive" not in choose.available_kinds(), reason="adaptive tables not installed")
+def test_an_adaptive_table_is_chosen_for_memory_where_it_is_smaller():
+    """Under ``memory``, with a fixed table within budget, the adaptive search runs and its
+    smaller grid is chosen; it too holds on fresh pairs."""
+    source = {"model": "table", "source": SMOOTH, "shape": [32, 32, 64]}
+    max_error = 0.03
+    brdf = models.from_spec(auto(source, max_error, "memory", consider=("table", "adaptive")))
+    d = choose.describe(brdf)
+    fixed = [c for c in d["considered"] if c["kind"] == "table" and c["status"] == "within budget"]
+    assert fixed and d["representation"] == "adaptive" and d["bytes"] < min(c["bytes"] for c in fixed)
+    assert d["bytes"] == brdf.values.nbytes + int(np.prod(brdf.shape)) * (brdf.channels + 1) * 4
+    assert metrics.projected_rmse(brdf, models.from_spec(source), n=FRESH_PAIRS, seed=FRESH_SEED) <= max_error

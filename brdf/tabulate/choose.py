@@ -49,8 +49,11 @@ ordered by its lobe model's rate (an upper bound) and costed by its spec once fi
 go to fewer bytes. The ordering is therefore deterministic: it does not depend on this machine.
 
 Candidates are measured in order of cost; a candidate whose cost is known only once it is
-built (an adaptive table's or a fit's bytes) is ordered by a lower bound, so scanning goes
-on until the next candidate's cost cannot beat the best qualifying one.
+built (a fit's bytes) is ordered by a lower bound, so scanning goes on until the next
+candidate's cost cannot beat the best qualifying one. The adaptive table is searched last,
+only for ``memory`` (for a rate it ties with the fixed tables, at a search's cost) and only
+where a fixed table is within budget and it could be smaller: for a budget no fixed grid
+reaches, its search could grow to 256 bins per axis (hundreds of MB, minutes).
 
 Confidence
 ----------
@@ -97,7 +100,7 @@ from brdf.models.registry import parse_spec
 from . import metrics
 
 #: bump when a change would make stored choices wrong (ordering, candidates, confidence)
-CHOOSER_VERSION = 1
+CHOOSER_VERSION = 2
 OPTIMIZE = ("eval", "sample", "memory")
 KINDS = ("table", "adaptive", "analytic", "exact")
 DEFAULT_PAIRS = 1 << 18
@@ -347,8 +350,7 @@ def _candidates(request: dict, source_model: str, channels: int) -> list[dict]:
         # lower bound of its bytes: the search's first grid
         out.append({"kind": "adaptive", "target": target,
                     "spec": {"model": "table", "source": source, "max_error": target},
-                    "bytes": table_lookup_bytes((ADAPTIVE_MIN_BINS,) * 3, channels, "linear")
-                    if request["optimize"] == "memory" else math.inf,
+                    "bytes": table_lookup_bytes((ADAPTIVE_MIN_BINS,) * 3, channels, "linear"),
                     "bytes_known": False, "rate": _rate("table", "linear")})
     if "analytic" in kinds:
         for model in FIT_MODELS:
@@ -374,33 +376,39 @@ def _cost(c: dict, optimize: str) -> tuple:
 # -- measuring -------------------------------------------------------------------------------
 class Reference:
     """The source's luminance (times both cosines) on ``n`` measuring pairs: the same pairs
-    as :func:`brdf.tabulate.metrics.projected_rmse` draws for that seed."""
+    as :func:`brdf.tabulate.metrics.projected_rmse` draws for that seed. Only the values are
+    kept (8 bytes a pair); each batch's pairs are drawn again from its seed when used."""
 
     def __init__(self, brdf, n: int, seed: int = MEASURE_SEED, batch: int = 1 << 18):
-        self.batches = []
-        done = 0
-        for s in np.random.SeedSequence(seed).spawn((n + batch - 1) // batch):
-            m = min(batch, n - done)
-            wi, wo = metrics.random_pairs(m, seed=s)
-            w = wi[:, 2] * wo[:, 2]
-            self.batches.append((wi, wo, w, metrics.luminance(brdf.eval(wi, wo)) * w))
-            done += m
+        self.seeds = np.random.SeedSequence(seed).spawn((n + batch - 1) // batch)
+        self.sizes = [min(batch, n - i * batch) for i in range(len(self.seeds))]
+        self.values = [metrics.luminance(brdf.eval(wi, wo)) * w for wi, wo, w in self.pairs()]
         self.n = n
+
+    def pairs(self):
+        """(wi, wo, cos theta_i cos theta_o) of each batch."""
+        for s, m in zip(self.seeds, self.sizes):
+            wi, wo = metrics.random_pairs(m, seed=s)
+            yield wi, wo, wi[:, 2] * wo[:, 2]
 
 
 def measure(brdf, reference: Reference) -> tuple[float, float]:
-    """(E, its one-sided 95 % upper bound) of ``brdf`` against the reference's pairs."""
-    a_parts, b_parts = [], []
-    for wi, wo, w, y in reference.batches:
-        y2 = metrics.luminance(brdf.eval(wi, wo)) * w
-        a_parts.append((y2 - y) ** 2)
-        b_parts.append(y * y)
-    a, b = np.concatenate(a_parts), np.concatenate(b_parts)
-    mean_b = float(b.mean())
-    if mean_b <= 0:
-        return (0.0, 0.0) if not a.any() else (math.inf, math.inf)
-    r = float(a.mean()) / mean_b
-    se = math.sqrt(float(np.mean((a - r * b) ** 2)) / a.size) / mean_b
+    """(E, its one-sided 95 % upper bound) of ``brdf`` against the reference's pairs.
+
+    Sums over batches: sum a, sum b, and sum (a - r b)^2 expanded as sum a^2 - 2 r sum ab +
+    r^2 sum b^2 (per-pair terms a = (error)^2, b = (reference)^2, see the module notes)."""
+    sa = sb = saa = sab = sbb = 0.0
+    for (wi, wo, w), y in zip(reference.pairs(), reference.values):
+        a = (metrics.luminance(brdf.eval(wi, wo)) * w - y) ** 2
+        b = y * y
+        sa, sb = sa + float(a.sum()), sb + float(b.sum())
+        saa, sab, sbb = saa + float(a @ a), sab + float(a @ b), sbb + float(b @ b)
+    n = reference.n
+    if sb <= 0:
+        return (0.0, 0.0) if sa == 0 else (math.inf, math.inf)
+    r = sa / sb
+    var_d = max(saa - 2.0 * r * sab + r * r * sbb, 0.0) / n
+    se = math.sqrt(var_d / n) / (sb / n)
     if not math.isfinite(r) or not math.isfinite(se):
         return math.inf, math.inf
     return math.sqrt(r), math.sqrt(r + Z_ONE_SIDED * se)
@@ -452,16 +460,18 @@ def _choose(request: dict, cache_dir, use_cache: bool):
     budget, optimize = request["max_error"], request["optimize"]
     cands = _candidates(request, request["source"]["model"], channels)
     exact = next(c for c in cands if c["kind"] == "exact")
-    reference_brdf.eval(ref.batches[0][0][:1], ref.batches[0][1][:1])
+    reference_brdf.eval(np.array([[0.0, 0.0, 1.0]]), np.array([[0.0, 0.0, 1.0]]))
     exact["bytes"] = held_bytes(reference_brdf)
     exact["bytes_known"] = True
     cands.sort(key=lambda c: _cost(c, optimize))
     best, best_brdf = None, None
     held = []  # keeps each shape's bake shared by its two lookups while choosing
-    for c in cands:
+
+    def consider(c):
+        nonlocal best, best_brdf
         if best is not None and _cost(c, optimize) >= _cost(best, optimize):
             c["status"] = "not measured: cannot be cheaper than the choice"
-            continue
+            return
         if c["kind"] == "exact":
             brdf, (e, up) = reference_brdf, (0.0, 0.0)
             c["build_seconds"] = 0.0
@@ -475,7 +485,7 @@ def _choose(request: dict, cache_dir, use_cache: bool):
             except (ValueError, TypeError, ImportError, OSError, MemoryError) as err:
                 c["status"] = "failed"
                 c["reason"] = str(err).splitlines()[0][:300] if str(err) else type(err).__name__
-                continue
+                return
             c["build_seconds"] = time.perf_counter() - t1
             if not c["bytes_known"]:
                 c["bytes"] = _bytes_of(brdf, c, channels)
@@ -488,6 +498,21 @@ def _choose(request: dict, cache_dir, use_cache: bool):
         c["status"] = "within budget" if ok else "over budget"
         if ok and (best is None or _cost(c, optimize) < _cost(best, optimize)):
             best, best_brdf = c, brdf
+
+    for c in cands:
+        if c["kind"] != "adaptive":
+            consider(c)
+    # an adaptive search only where a fixed table is within budget: it then ends on a grid of
+    # that order, where a budget no fixed grid reaches could take it to 256 bins per axis;
+    # and only for memory: for a rate it ties with the fixed table, at a search's cost
+    for c in cands:
+        if c["kind"] == "adaptive":
+            if optimize != "memory":
+                c["status"] = "not measured: as fast as a fixed table (searched for memory only)"
+            elif best["kind"] != "table":
+                c["status"] = "not measured: searched only when a fixed table is within budget"
+            else:
+                consider(c)
     fallback = best["kind"] == "exact"
     chosen = _public(best)
     for k in ("shape", "interpolation", "fit_model"):
