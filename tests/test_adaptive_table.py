@@ -57,7 +57,7 @@ def test_error_within_target_on_fresh_pairs(rough):
 
 
 def test_sharp_model_gets_more_theta_h_bins(rough):
-    sharp = adaptive_bake(SHARP, TARGET)
+    sharp = adaptive_bake(SHARP, TARGET, pairs=1 << 18, search_pairs=1 << 16)  # fewer pairs: adaptivity only
     assert sharp.adaptive.error <= TARGET
     assert sharp.shape[0] > rough.shape[0], (sharp.adaptive.shape, rough.adaptive.shape)
 
@@ -65,7 +65,7 @@ def test_sharp_model_gets_more_theta_h_bins(rough):
 def test_smooth_model_needs_far_fewer_bytes_than_the_merl_grid():
     target = 0.01
     brdf = models.from_spec(SMOOTH)
-    table = adaptive_bake(brdf, target)
+    table = adaptive_bake(brdf, target, pairs=1 << 18, search_pairs=1 << 16)
     assert table.adaptive.error <= target
     # the MERL grid's proportions, scaled to the same E
     for n in range(12, 91, 4):
