@@ -188,3 +188,22 @@ def test_a_corrupted_stored_choice_is_chosen_again_not_a_crash(tmp_path, counted
     assert counted["measures"] >= 1 and not again["choice"]["cached"]
     assert again["choice"]["representation"] == first["choice"]["representation"]
     assert json.loads(path.read_text())["chosen"]["kind"] == first["choice"]["representation"]
+
+
+def test_the_choice_of_a_file_material_shows_no_server_path(tmp_path):
+    """A budgeted material made from a table file: its choice names the file as the
+    material's spec does, by name, never by its folder on the server."""
+    from brdf.tabulate.tables.bake import bake
+    from brdf.tabulate.tables.io import save
+
+    files = tmp_path / "secret-folder"
+    files.mkdir()
+    save(bake(GOLD, shape=(32, 32, 64), error_pairs=0), files / "gold.exr")
+    cat = Catalog([{"id": "filed", "spec": {"model": "table", "path": str(files / "gold.exr")}}],
+                  store=tmp_path / "materials")
+    with TestClient(app_for(cat)) as c:
+        (m,) = scene(c, {"materials": ["filed"], "max_error": 0.05})
+        r = c.get(f"/v1/materials/{m['id']}")
+    assert r.status_code == 200 and r.json()["choice"]["representation"] == "table"
+    assert r.json()["choice"]["spec"]["source"]["file"]["name"] == "gold.exr"
+    assert "secret-folder" not in r.text and "secret-folder" not in json.dumps(m)
