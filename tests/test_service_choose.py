@@ -207,3 +207,18 @@ def test_the_choice_of_a_file_material_shows_no_server_path(tmp_path):
     assert r.status_code == 200 and r.json()["choice"]["representation"] == "table"
     assert r.json()["choice"]["spec"]["source"]["file"]["name"] == "gold.exr"
     assert "secret-folder" not in r.text and "secret-folder" not in json.dumps(m)
+
+
+def test_a_start_up_scene_with_a_budget_prepares_its_derived_materials(tmp_path):
+    catalog = tmp_path / "catalog.json"
+    catalog.write_text(json.dumps({"materials": [{"id": "gold", "spec": GOLD}]}))
+    path = tmp_path / "scene.json"
+    path.write_text(json.dumps({"materials": ["gold"], "max_error": 0.02, "needs": ["eval"]}))
+    app = create_app(Settings(builtin=False, catalog=str(catalog), scene=str(path), data_dir=str(tmp_path / "data")))
+    with TestClient(app) as c:
+        assert app.state.ready.wait(120), app.state.startup_error
+        (m,) = app.state.scene_report["materials"]
+        assert m["id"].startswith("gold.auto-") and m["choice"]["error_upper"] <= 0.02
+        assert c.get(f"/v1/materials/{m['id']}").json()["choice"]["representation"] == m["choice"]["representation"]
+        assert c.get("/v1/materials/gold").json()["choice"] is None
+    assert list((tmp_path / "data" / "choices").glob("*.json"))

@@ -23,7 +23,7 @@ from .catalog.store import private_folder
 from .deps import BodyBudget, BodyGuard
 from .metrics import Metrics, MetricsMiddleware
 from .routers import health, materials, models, queries, scenes, tables
-from .routers.scenes import scene_wavelengths
+from .routers.scenes import scene_budgets, scene_wavelengths
 from .schemas import SceneRequest
 from .settings import Settings
 
@@ -119,7 +119,8 @@ def _ready(app: FastAPI) -> None:
 def _prepare_startup_scene(app: FastAPI, scene: SceneRequest) -> None:
     try:
         report = app.state.catalog.prepare_scene(scene.materials, scene.needs, scene_wavelengths(scene),
-                                                 in_place=True)  # operator config: sets the materials' channels
+                                                 in_place=True,  # operator config: sets the materials' channels
+                                                 budgets=scene_budgets(scene))
         app.state.scene_report = report
         log.info("scene prepared: %d materials in %.2f s", len(report["materials"]), report["seconds"])
         _ready(app)

@@ -283,7 +283,7 @@ def prepare_scene(catalog, ids, needs, wavelengths=None, in_place: bool = False,
 
     ``budgets``: ``{id: {"max_error": x, "optimize": o}}`` for the materials to answer in
     the representation chosen within that budget (:mod:`brdf.tabulate.choose`; always a
-    derived material), their choices stored in ``cache_dir`` (default: the data folder's
+    derived material, with ``in_place`` too: its id is logged), their choices stored in ``cache_dir`` (default: the data folder's
     ``choices``, else the chooser's default); the report says per material what was
     chosen, its E and bytes, and the time spent choosing.
 
@@ -314,6 +314,9 @@ def prepare_scene(catalog, ids, needs, wavelengths=None, in_place: bool = False,
             record, keep = choose.choice_and_representation(catalog.entry(answering).spec, cache_dir)
             choose_s = time.perf_counter() - t2
             choice = choose.summary(record)
+            if in_place:  # a start-up scene: the operator learns the id from the log
+                log.info("scene: %s within E %g answers as %s (%s)", material_id, budget["max_error"], answering,
+                         choice["representation"])
         elif in_place:
             catalog.set_wavelengths(material_id, wavelengths)
             answering = material_id
