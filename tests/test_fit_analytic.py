@@ -63,11 +63,14 @@ def test_recovers_ggx_from_a_table_baked_from_it():
      lambda s: (s["model"] == "ward" and s["alpha_x"] == pytest.approx(0.15, rel=0.01)
                 and np.allclose(s["rho_d"], [0.2, 0.3, 0.4], rtol=0.01)
                 and np.allclose(s["rho_s"], [0.1, 0.08, 0.06], rtol=0.02))),
-    ("ashikhmin-shirley", {"model": "ashikhmin-shirley", "rd": [0.4, 0.3, 0.2], "rs": [0.2, 0.15, 0.1],
-                           "nu": 60.0, "nv": 60.0},
-     lambda s: (s["model"] == "ashikhmin-shirley" and s["nu"] == pytest.approx(60.0, rel=0.02)
-                and np.allclose(s["rd"], [0.4, 0.3, 0.2], rtol=0.02)
-                and np.allclose(s["rs"], [0.2, 0.15, 0.1], rtol=0.02))),
+    ("ashikhmin-shirley", {"model": "sum", "terms": [
+        {"model": "lambert", "albedo": [0.4, 0.3, 0.2]},
+        {"model": "ashikhmin-shirley", "rd": 0.0, "rs": 0.2, "nu": 60.0, "nv": 60.0}],
+        "scales": [1.0, [0.5, 0.4, 0.3]]},
+     lambda s: (s["terms"][1]["nu"] == pytest.approx(60.0, rel=0.02) and s["terms"][1]["rd"] == 0.0
+                and np.allclose(s["terms"][0]["albedo"], [0.4, 0.3, 0.2], rtol=0.02)
+                and np.allclose(np.multiply(s["scales"][1], s["terms"][1]["rs"]), [0.1, 0.08, 0.06],
+                                rtol=0.03))),
     ("cook-torrance", {"model": "sum", "terms": [
         {"model": "lambert", "albedo": 0.25},
         {"model": "cook-torrance", "ks": 1.0, "ka": 0.0, "rho": 0.0, "m": [0.25], "weights": [1.0],

@@ -11,12 +11,13 @@ with one and two lobes, to the MERL measurements. Here:
   ``lobes`` lobes of the chosen model, each with a colour scale (one per channel) and its
   shape parameters -- ``microfacet`` (GGX, Smith G): alpha and a dielectric index eta;
   ``cook-torrance`` (Beckmann, V-cavity G): slope m and eta; ``blinn-torrance-sparrow``
-  (its Gaussian D): width m and eta; ``ward``: an isotropic alpha. The index eta (k = 0)
-  only shapes the Fresnel rise towards grazing, as Ngan et al.'s fitted F0 does; the
-  colour comes from the scale. ``ashikhmin-shirley`` keeps its own coupled diffuse term:
-  the first lobe is the whole model (rd, rs per channel, nu = nv), further lobes are the
-  model with rd = 0. A one-lobe ``ward`` or ``ashikhmin-shirley`` fit is written as that
-  model's own spec when its values are in the model's ranges.
+  (its Gaussian D): width m and eta; ``ward``: an isotropic alpha; ``ashikhmin-shirley``
+  (its specular term, rd = 0): the exponent n = nu = nv and Schlick's F0. The index eta
+  (k = 0) and F0 only shape the Fresnel rise towards grazing, as Ngan et al.'s fitted F0
+  does; the colour and magnitude come from the scale. Like Ngan et al., every model gets
+  the same Lambertian diffuse term (Ashikhmin-Shirley's own coupled diffuse term, whose
+  lobe magnitude is tied to F0 <= 1, fitted mirror-like MERL materials far worse). A
+  one-lobe ``ward`` fit is written as a ``ward`` spec when its values are in its ranges.
 * residuals (the same weighting as the project's error E,
   :func:`brdf.tabulate.metrics.projected_rmse`): r = sqrt(w) (f' - f) cos theta_i
   cos theta_o / R per pair and channel, R the RMS of the weighted reference, over pairs
@@ -76,6 +77,8 @@ _MIXTURE_ALPHAS = (0.004, 0.02, 0.08, 0.3)
 _MAX_NFEV = 60
 _SCOUT_NFEV = 15
 _LOG_FLOOR = math.log(1e-6)
+#: least initial colour: a lobe started at the bound would have no gradient in its shape
+_INIT_FLOOR = 1e-2
 #: significant digits of the parameters written to the spec
 _DIGITS = 6
 
@@ -205,8 +208,31 @@ FAMILIES = {
 _AS_N = (0.1, 1e5)
 
 
-def _as_exponent(roughness: float) -> float:
-    return float(np.clip(2.0 / roughness ** 2 - 2.0, _AS_N[0] * 1.01, _AS_N[1] * 0.99))
+class _AshikhminShirley(_Family):
+    """The Ashikhmin-Shirley specular lobe (rd = 0): log n (nu = nv) and log F0 (Schlick)."""
+
+    shape_names = ("n", "f0")
+
+    def to_x(self, values):
+        return [math.log(values[0]), math.log(values[1])]
+
+    def from_x(self, x):
+        return [math.exp(x[0]), math.exp(x[1])]
+
+    def bounds(self):
+        return [math.log(_AS_N[0]), math.log(1e-3)], [math.log(_AS_N[1]), 0.0]
+
+    def guess(self, roughness, rng):
+        n = float(np.clip(2.0 / roughness ** 2 - 2.0, _AS_N[0] * 1.01, _AS_N[1] * 0.99))
+        f0 = 0.05 if rng is None else math.exp(rng.uniform(math.log(0.01), math.log(0.5)))
+        return [n, f0]
+
+    def spec(self, values):
+        n, f0 = values
+        return {"model": "ashikhmin-shirley", "rd": 0.0, "rs": f0, "nu": n, "nv": n}
+
+
+FAMILIES["ashikhmin-shirley"] = _AshikhminShirley()
 
 
 # -- the parameter blocks of a fit --------------------------------------------------------
@@ -317,38 +343,6 @@ class _Lobe(_Block):
         return self.family.spec(self.family.from_x(x[self.channels:])), scale
 
 
-class _AshikhminShirley(_Block):
-    """The whole model (x = log rd, log rs per channel, log n) or a lobe (rd = 0)."""
-
-    def __init__(self, model: _Model, channels, diffuse: bool):
-        c = channels * (2 if diffuse else 1)
-        super().__init__([_LOG_FLOOR] * c + [math.log(_AS_N[0])], [0.0] * c + [math.log(_AS_N[1])])
-        self.model, self.channels, self.diffuse = model, channels, diffuse
-
-    def _spec(self, x):
-        c = self.channels
-        rd = [math.exp(v) for v in x[:c]] if self.diffuse else 0.0
-        rs = [math.exp(v) for v in (x[c:2 * c] if self.diffuse else x[:c])]
-        n = math.exp(x[-1])
-        return {"model": "ashikhmin-shirley", "rd": rd, "rs": rs, "nu": n, "nv": n}
-
-    def value(self, x):
-        return self.model.eval(self._spec(x))
-
-    def derivatives(self, x, value):
-        out = []
-        x = np.array(x, dtype=float)
-        for k in range(self.n):
-            step = _fd_step(x, k, self.hi)
-            moved = x.copy()
-            moved[k] += step
-            out.append((self.model.eval(self._spec(moved)) - value) / step)
-        return out
-
-    def term(self, x):
-        return self._spec(x), 1.0
-
-
 # -- the fit -----------------------------------------------------------------------------
 @dataclass(frozen=True)
 class AnalyticFit:
@@ -431,8 +425,6 @@ def _wavelengths(brdf):
 
 
 def _blocks(model, lobes, evaluator, channels, count):
-    if model == "ashikhmin-shirley":
-        return [_AshikhminShirley(evaluator, channels, diffuse=(j == 0)) for j in range(lobes)]
     return [_Diffuse(channels, count)] + [_Lobe(FAMILIES[model], evaluator, channels) for _ in range(lobes)]
 
 
@@ -455,27 +447,14 @@ def _colours_by_nnls(bases, target, sw):
 
 def _initial_x(blocks, model, lobes, k, rng, target, sw, evaluator, channels, count):
     rough = _start_roughness(lobes, k, rng)
-    if model == "ashikhmin-shirley":
-        # colours from Lambert + unit lobes (rs = 1, so F = 1): rs ~ scale, rd ~ d / 1.14 (1 - rs)
-        ns = [_as_exponent(a) for a in rough]
-        bases = [np.full((count, channels), 1.0 / np.pi)]
-        bases += [evaluator.eval({"model": "ashikhmin-shirley", "rd": 0.0, "rs": 1.0, "nu": n, "nv": n}) for n in ns]
-        colours = np.clip(_colours_by_nnls(bases, target, sw), 1e-6, 0.95)
-        x = []
-        for j, n in enumerate(ns):
-            if j == 0:
-                rd = np.clip(colours[0] / (1.14 * (1.0 - colours[1])), 1e-6, 1.0)
-                x += list(np.log(rd))
-            x += list(np.log(colours[j + 1])) + [math.log(n)]
-        return np.array(x)
     fam = FAMILIES[model]
     shapes = [fam.to_x(fam.guess(a, None if k == 0 else rng)) for a in rough]
     bases = [np.full((count, channels), 1.0 / np.pi)]
     bases += [np.broadcast_to(b.basis(s), (count, channels)) for b, s in zip(blocks[1:], shapes)]
     colours = _colours_by_nnls(bases, target, sw)
-    x = list(np.log(np.clip(colours[0], 1e-6, 1.0)))
+    x = list(np.log(np.clip(colours[0], _INIT_FLOOR, 1.0)))
     for j, s in enumerate(shapes):
-        x += list(np.log(np.clip(colours[j + 1], 1e-6, 1e4))) + list(s)
+        x += list(np.log(np.clip(colours[j + 1], _INIT_FLOOR, 1e4))) + list(s)
     return np.array(x)
 
 
@@ -490,21 +469,16 @@ def _assemble(model, lobes, blocks, x, channels, wavelengths) -> dict:
         t, s = b.term(xb)
         terms.append(t)
         scales.append(s)
-    if model == "ashikhmin-shirley":
-        # the first term keeps the diffuse part; further lobes sharpest (largest n) first
-        if lobes == 1:
-            spec = dict(terms[0])
-        else:
-            spec = {"model": "sum", "terms": [terms[0]] + sorted(terms[1:], key=lambda t: -t["nu"])}
+    # lobes sharpest first (smallest roughness; largest exponent)
+    sign = -1.0 if model == "ashikhmin-shirley" else 1.0
+    lobe_terms = sorted(zip(terms[1:], scales[1:], parts[1:]), key=lambda t: sign * t[2][channels])
+    if model == "ward" and lobes == 1 and max(lobe_terms[0][1]) <= 1.0:
+        t, s, _ = lobe_terms[0]
+        spec = {"model": "ward", "rho_d": terms[0]["albedo"], "rho_s": s,
+                "alpha_x": t["alpha_x"], "alpha_y": t["alpha_y"]}
     else:
-        lobe_terms = sorted(zip(terms[1:], scales[1:], parts[1:]), key=lambda t: t[2][channels])
-        if model == "ward" and lobes == 1 and max(lobe_terms[0][1]) <= 1.0:
-            t, s, _ = lobe_terms[0]
-            spec = {"model": "ward", "rho_d": terms[0]["albedo"], "rho_s": s,
-                    "alpha_x": t["alpha_x"], "alpha_y": t["alpha_y"]}
-        else:
-            spec = {"model": "sum", "terms": [terms[0]] + [t for t, _, _ in lobe_terms],
-                    "scales": [1.0] + [s for _, s, _ in lobe_terms]}
+        spec = {"model": "sum", "terms": [terms[0]] + [t for t, _, _ in lobe_terms],
+                "scales": [1.0] + [s for _, s, _ in lobe_terms]}
     spec = _rounded(spec)
     if wavelengths is not None:
         spec["wavelengths"] = list(wavelengths)
