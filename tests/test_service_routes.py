@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 import threading
-import time
 
 import numpy as np
 import pytest
@@ -254,28 +253,33 @@ def test_empty_batches_answer_empty(client):
 
 
 def test_model_work_runs_off_the_event_loop(settings):
-    """A slow eval does not hold up /healthz (the handler waits in a worker thread)."""
-    class Slow(type(lambert_catalog().brdf("white"))):
+    """An eval held in its model call does not hold up /healthz (the handler waits in a
+    worker thread): the eval is released only once /healthz has been answered, so were it
+    on the event loop, /healthz would wait for the release's 30 s timeout and the eval would
+    see it run out. Ordered by events, not by sleeping."""
+    started, release, released = threading.Event(), threading.Event(), []
+
+    class Held(type(lambert_catalog().brdf("white"))):
         def eval(self, wi, wo):
-            time.sleep(0.5)
+            started.set()
+            released.append(release.wait(30))
             return super().eval(wi, wo)
 
     catalog = lambert_catalog()
     brdf = catalog.brdf("white")
-    brdf.__class__ = Slow
+    brdf.__class__ = Held
     app = create_app(Settings(builtin=False))
     app.dependency_overrides[get_catalog] = lambda: catalog
-    order = []
+    answers = []
     with TestClient(app) as c:
-        t = threading.Thread(target=lambda: (c.post("/v1/materials/white/eval",
-                                                    json={"wi": [[0, 0, 1]], "wo": [[0, 0, 1]]}),
-                                             order.append("eval")))
+        t = threading.Thread(target=lambda: answers.append(
+            c.post("/v1/materials/white/eval", json={"wi": [[0, 0, 1]], "wo": [[0, 0, 1]]}).status_code))
         t.start()
-        time.sleep(0.1)
+        assert started.wait(60)
         assert c.get("/healthz").status_code == 200
-        order.append("healthz")
-        t.join(10)
-    assert order == ["healthz", "eval"]
+        release.set()
+        t.join(60)
+    assert released == [True] and answers == [200]
 
 
 # -- writes ------------------------------------------------------------------------------
