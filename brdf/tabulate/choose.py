@@ -331,7 +331,7 @@ def held_bytes(obj, _seen=None, _depth=0) -> int:
     return 0
 
 
-def _candidates(request: dict, source_model: str, channels: int) -> list[dict]:
+def _candidates(request: dict, channels: int) -> list[dict]:
     """Every candidate with its a-priori cost (exact for tables, a lower bound where the
     bytes are known only after the build)."""
     source = request["source"]
@@ -458,7 +458,7 @@ def _choose(request: dict, cache_dir, use_cache: bool):
     channels = int(reference_brdf.channels)
     ref = Reference(reference_brdf, request["pairs"])
     budget, optimize = request["max_error"], request["optimize"]
-    cands = _candidates(request, request["source"]["model"], channels)
+    cands = _candidates(request, channels)
     exact = next(c for c in cands if c["kind"] == "exact")
     reference_brdf.eval(np.array([[0.0, 0.0, 1.0]]), np.array([[0.0, 0.0, 1.0]]))
     exact["bytes"] = held_bytes(reference_brdf)

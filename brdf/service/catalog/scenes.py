@@ -283,9 +283,9 @@ def prepare_scene(catalog, ids, needs, wavelengths=None, in_place: bool = False,
 
     ``budgets``: ``{id: {"max_error": x, "optimize": o}}`` for the materials to answer in
     the representation chosen within that budget (:mod:`brdf.tabulate.choose`; always a
-    derived material, with ``in_place`` too: its id is logged), their choices stored in ``cache_dir`` (default: the data folder's
-    ``choices``, else the chooser's default); the report says per material what was
-    chosen, its E and bytes, and the time spent choosing.
+    derived material, with ``in_place`` too: its id is logged), their choices stored in
+    ``cache_dir`` (default: the data folder's ``choices``, else the chooser's default); the
+    report says per material what was chosen, its E and bytes, and the time spent choosing.
 
     Every id is looked up before any work starts (``MaterialNotFound``).
     """
