@@ -10,8 +10,9 @@ started server (``brdf serve``), and in-process where a test must hold a thread 
   is refused once its bytes pass the budget (503, ``Retry-After``, JSON detail), and the bytes
   are given back however the request ended (answered, refused, abandoned);
 * queries waiting for a thread are at most ``BRDF_MAX_QUEUED`` (503 beyond);
-* uvicorn's ``limit_concurrency`` is ``BRDF_MAX_CONNECTIONS``; connections that send nothing
-  do not keep new ones from being answered.
+* a worker serves at most ``BRDF_MAX_CONNECTIONS`` connections at once (granian's
+  backpressure: a further one waits until one closes); connections that send nothing do
+  not keep new ones from being answered.
 
 Every wait has a deadline; the only times asserted are generous ones ("answered within 10 s").
 After each group the server still answers ``/healthz`` and a query correctly.
@@ -409,7 +410,7 @@ def test_queries_waiting_for_a_thread_are_bounded(tmp_path_factory):
     assert queue.waiting == 0
 
 
-# --- connections: uvicorn's limit_concurrency, idle connections -----------------------------
+# --- connections: granian's backpressure, idle connections ---------------------------------
 
 def test_idle_connections_do_not_keep_new_ones_from_being_answered(stalls, rng):
     idle = [_connect(stalls) for _ in range(12)]  # they send nothing
@@ -424,7 +425,10 @@ def test_idle_connections_do_not_keep_new_ones_from_being_answered(stalls, rng):
             s.close()
 
 
-def test_connections_beyond_max_connections_are_answered_503(tmp_path_factory, rng):
+def test_a_connection_beyond_max_connections_waits_until_one_closes(tmp_path_factory, rng):
+    """granian's backpressure: a worker serves ``BRDF_MAX_CONNECTIONS`` connections at once
+    and accepts no further one until one of them closes; the further one waits in the
+    listening socket's backlog (not refused), then is answered."""
     args = ["--no-builtin", "--catalog", str(_catalog(tmp_path_factory, "connections"))]
     with running_server(args, env={"BRDF_MAX_CONNECTIONS": "4"}, timeout=240) as server:
         port = _port(server)
@@ -435,10 +439,11 @@ def test_connections_beyond_max_connections_are_answered_503(tmp_path_factory, r
                 assert _read_answer(s)[0] == 200
                 with _connect(port) as fifth:
                     fifth.sendall(b"GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n")
-                    status, headers, _ = _read_answer(fifth)
-                    assert status == 503  # uvicorn's own answer (text/plain)
-                    assert headers["connection"] == "close"
-                    assert _closed_by_server(fifth)
+                    # not answered while four are open (the wait is a poll, not a timing)
+                    assert select.select([fifth], [], [], 1.0)[0] == []
+                    idle.pop().close()
+                    status, _, body = _read_answer(fifth)  # within DEADLINE_S once one closed
+                    assert (status, body) == (200, b'{"status":"ok"}')
         finally:
             for s in idle:
                 s.close()

@@ -5,7 +5,7 @@
   worker, on every connection.
 * Durability: while a client thread creates (JSON specs and EXR uploads) and deletes
   materials, worker processes are killed with SIGKILL in a loop, one and then both at once
-  (so that whichever is answering the client dies mid-request); uvicorn replaces each. After
+  (so that whichever is answering the client dies mid-request); granian replaces each. After
   a restart of the server on the same ``BRDF_DATA_DIR``, every material whose creation was
   answered 201 (and not deleted) answers its closed form, every deleted one is 404, no record
   is partial and no file is left that no record names.
@@ -89,6 +89,21 @@ class Server:
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait(timeout=30)
+
+
+#: seconds after granian starts a worker in which that worker's death stops the whole server
+#: (its crash loop detection, 5.5 s in granian 2.8), with a margin
+CRASH_LOOP_S = 7.0
+
+
+def _age(pid: int) -> float:
+    """Seconds since process ``pid`` started (0 for one that is gone)."""
+    try:
+        start_ticks = int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[19])
+        uptime = float(Path("/proc/uptime").read_text().split()[0])
+    except (OSError, IndexError, ValueError):
+        return 0.0
+    return uptime - start_ticks / os.sysconf("SC_CLK_TCK")
 
 
 def _alive(pid: int) -> bool:
@@ -249,6 +264,9 @@ def test_killed_workers_are_replaced_and_every_created_material_survives_a_resta
                 assert client.is_alive()
                 # one worker, then both: whichever is answering the client then dies mid-request
                 victims = server.ready_pids()[:1 if k % 2 == 0 else 2]
+                # granian stops the server when a worker it has just started dies again (a crash
+                # loop): each victim has outlived that window, a condition on its age in /proc
+                server.wait(lambda: all(_age(p) > CRASH_LOOP_S for p in victims), "victims past the crash loop window")
                 for victim in victims:
                     os.kill(victim, signal.SIGKILL)
                 killed.extend(victims)

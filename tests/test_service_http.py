@@ -1,4 +1,4 @@
-"""The query routes under a real server (uvicorn, one worker): request bodies arrive whole
+"""The query routes under a real server (granian, one worker): request bodies arrive whole
 however they are cut -- one large body, many tiny chunks of a chunked upload, a body
 trickled in pieces followed by the next request on the same connection."""
 

@@ -4,21 +4,33 @@
 override the ``BRDF_*`` environment (see :mod:`brdf.service.settings`); the settings are passed
 to every worker process through that environment.
 
-Each worker runs with uvicorn's ``limit_concurrency`` (``BRDF_MAX_CONNECTIONS``; 503 beyond)
-and a keep-alive timeout of :data:`KEEP_ALIVE_S` (see :func:`uvicorn_limits`).
+The HTTP server is granian (a Rust HTTP/1.1 server, hyper underneath) through its documented
+Python API, ASGI interface with lifespan (see :func:`granian_options`). Its per-worker limits:
 
-``--workers N`` is uvicorn's documented multi-worker mode: uvicorn binds the socket once,
-starts N worker processes that accept from it, and restarts a worker that dies. Which worker
-takes a new connection is the kernel's choice (whichever wakes first), so a client with a few
-connections may find two of them in one worker; spreading load evenly over machines or
-processes is the load balancer's job. The workers share created materials and uploads through
-one data folder and their metrics through prometheus_client's multiprocess folder, both
-private to the server start unless configured, and removed at exit.
+* a request head (request line and headers) is at most :data:`HEAD_MAX_BYTES`; a longer one is
+  answered ``431 Request Header Fields Too Large``;
+* a request head must arrive whole within ``BRDF_HEAD_TIMEOUT_S`` of the connection being
+  ready for it, else the connection is closed (a slowly trickled head holds nothing for long);
+* pipelined requests are read only as fast as they are answered (a client that sends without
+  reading its answers is paused by TCP, not buffered);
+* granian's ``backpressure`` is ``BRDF_MAX_CONNECTIONS``: a worker serves that many
+  connections at once and stops accepting beyond them, so a further connection waits in the
+  listening socket's backlog until one closes (it is queued, not answered 503).
+
+``--workers N`` is granian's multi-worker mode: the main process binds the socket once and
+starts N worker processes (spawned, each importing the app anew) that accept from it; a
+worker that dies is started again (``respawn_failed_workers``). Which worker takes a new
+connection is the kernel's choice, so a client with a few connections may find two of them
+in one worker; spreading load evenly over machines or processes is the load balancer's job.
+The workers share created materials and uploads through one data folder and their metrics
+through prometheus_client's multiprocess folder, both private to the server start unless
+configured, and removed at exit.
 """
 
 from __future__ import annotations
 
 import argparse
+import multiprocessing
 import os
 import shutil
 import sys
@@ -26,25 +38,33 @@ import tempfile
 
 from brdf.tabulate import cli as table_cli
 
-#: seconds uvicorn waits for a worker to answer its health check before restarting it:
-#: compiling a large kernel holds the GIL for seconds on a busy machine, and uvicorn's
-#: default of 5 s restarted workers that were preparing their start-up scene
-WORKER_HEALTHCHECK_S = 60
-#: seconds an idle keep-alive connection stays open after its last answer (uvicorn's
-#: ``timeout_keep_alive``): long enough for a client's next request in a batch loop, short
-#: enough that idle clients do not hold connection slots
-KEEP_ALIVE_S = 5
+#: largest request head (request line and headers) in bytes: granian's HTTP/1 buffer, beyond
+#: which it answers 431; ample for any client of this API, small enough that a hostile head
+#: costs a worker little
+HEAD_MAX_BYTES = 48 * 1024
 
 
-def uvicorn_limits(settings) -> dict:
-    """uvicorn's documented per-worker limits for ``settings``.
+def granian_options(settings) -> dict:
+    """granian's documented server options for ``settings`` (keyword arguments of
+    ``granian.Granian`` besides the target).
 
-    ``limit_concurrency``: uvicorn answers 503 to a request that finds this many connections
-    open (its own included) or requests running in its worker; one more than
-    ``BRDF_MAX_CONNECTIONS``, so that that many connections are served at once. uvicorn counts
-    every open connection, also one that has sent nothing yet.
+    ``backpressure`` bounds the connections one worker serves at once (see the module
+    docstring); ``http1_settings`` bounds the request head's size and the time it may take;
+    keep-alive stays on.
     """
-    return {"limit_concurrency": settings.max_connections + 1, "timeout_keep_alive": KEEP_ALIVE_S}
+    from granian.constants import HTTPModes, Interfaces
+    from granian.http import HTTP1Settings
+    from granian.log import LogLevels
+
+    return {
+        "address": settings.host, "port": settings.port, "interface": Interfaces.ASGI, "factory": True,
+        "workers": settings.workers, "http": HTTPModes.http1, "websockets": False,
+        "backpressure": settings.max_connections, "respawn_failed_workers": True,
+        "http1_settings": HTTP1Settings(header_read_timeout=int(settings.head_timeout_s * 1000),
+                                        keep_alive=True, max_buffer_size=HEAD_MAX_BYTES),
+        "log_level": LogLevels(settings.log_level), "log_access": False,
+        "log_dictconfig": log_config(settings.log_level),
+    }
 
 
 def _serve(args) -> int:
@@ -59,7 +79,7 @@ def _serve(args) -> int:
 
 
 def _run(overrides: dict) -> int:
-    import uvicorn
+    from granian import Granian
     from pydantic import ValidationError
 
     from .app import create_app
@@ -79,12 +99,13 @@ def _run(overrides: dict) -> int:
     except CatalogFileError as e:
         raise table_cli.UsageError(str(e))
     os.environ.update(settings.env())
+    # granian starts its workers by multiprocessing's start method: spawned, each worker is a
+    # fresh interpreter that reads the settings from the environment and builds its own app,
+    # rather than a fork of this process (which has built an app and may hold threads)
+    multiprocessing.set_start_method("spawn", force=True)
     try:
-        # uvicorn's own worker processes share its listening socket (see the module docstring)
-        uvicorn.run("brdf.service.app:create_app", factory=True, host=settings.host, port=settings.port,
-                    workers=settings.workers, timeout_worker_healthcheck=WORKER_HEALTHCHECK_S,
-                    **uvicorn_limits(settings),
-                    log_level=settings.log_level, access_log=False, log_config=log_config(settings.log_level))
+        # granian's worker processes share its listening socket (see the module docstring)
+        Granian("brdf.service.app:create_app", **granian_options(settings)).serve()
     finally:
         if scratch is not None:
             shutil.rmtree(scratch, ignore_errors=True)
@@ -92,15 +113,17 @@ def _run(overrides: dict) -> int:
 
 
 def log_config(level: str = "info") -> dict:
-    """uvicorn's logging configuration with the service's own logger (``service``) beside
-    uvicorn's: the same handler, at the server's log level."""
-    import copy
-
-    from uvicorn.config import LOGGING_CONFIG
-
-    config = copy.deepcopy(LOGGING_CONFIG)
-    config["loggers"]["brdf.service"] = {"handlers": ["default"], "level": level.upper(), "propagate": False}
-    return config
+    """granian's ``log_dictconfig``: its own loggers and the service's (``brdf.service``),
+    all to stderr, at the server's log level (granian's default handlers write to stdout)."""
+    fmt = {"()": "logging.Formatter", "fmt": "%(levelname)s: %(message)s"}
+    handler = {"formatter": "default", "class": "logging.StreamHandler", "stream": "ext://sys.stderr"}
+    return {
+        "version": 1, "disable_existing_loggers": False,
+        "formatters": {"default": fmt},
+        "handlers": {"default": handler},
+        "loggers": {name: {"handlers": ["default"], "level": level.upper(), "propagate": False}
+                    for name in ("_granian", "granian.access", "brdf.service")},
+    }
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -95,19 +95,21 @@ def _rows32(body: bytes, columns: int, max_rows: int | None) -> np.ndarray:
     return np.frombuffer(body, dtype=_F32).reshape(n, columns)
 
 
-def encode_rows(*columns: np.ndarray) -> memoryview:
+def encode_rows(*columns: np.ndarray) -> bytes:
     """Arrays of shape (N,) or (N, k) side by side as float32 rows, each value clipped to
-    the float32 range and rounded to nearest; the bytes of the rows as a memoryview of them
-    (no copy into a ``bytes``). One casting pass per array into the answer's columns."""
+    the float32 range and rounded to nearest; the bytes of the rows. One casting pass per
+    array into the answer's columns, then one copy into a ``bytes``: the HTTP server
+    (granian) sends a ``bytes`` body as it is, and copies a ``memoryview`` at far greater
+    cost than that one copy."""
     parts = [c[:, None] if c.ndim == 1 else c for c in map(np.asarray, columns)]
     out = np.empty((len(parts[0]), sum(p.shape[1] for p in parts)), dtype=_F32)
     if out.size == 0:
-        return memoryview(b"")
+        return b""
     start = 0
     for p in parts:
         np.clip(p, -F32_MAX, F32_MAX, out=out[:, start:start + p.shape[1]])
         start += p.shape[1]
-    return memoryview(out).cast("B")
+    return out.tobytes()
 
 
 def headers(count: int, channels: int) -> dict[str, str]:

@@ -13,6 +13,7 @@ import hmac
 import threading
 
 from fastapi import Depends, Header, HTTPException, Request
+from fastapi.responses import JSONResponse
 
 from .catalog import Catalog
 from .metrics import Metrics
@@ -63,7 +64,7 @@ BODY_MIN_RATE = 1024
 
 class BodyTimeout(HTTPException):
     """A request body that sent nothing for ``BRDF_BODY_TIMEOUT_S``, or fell behind
-    :data:`BODY_MIN_RATE`: 408, and the connection is closed (uvicorn closes it after an
+    :data:`BODY_MIN_RATE`: 408, and the connection is closed (the server closes it after an
     answer with ``Connection: close``)."""
 
     def __init__(self, detail: str):
@@ -120,6 +121,12 @@ class BodyGuard:
     Waits after the body is complete (a route listening for the client's disconnect) are
     not bounded. The errors are ``HTTPException`` so that they pass through FastAPI's body
     parsing unchanged and are answered ``{"detail": ...}`` by its handler.
+
+    A request whose ``Transfer-Encoding`` names ``chunked`` more than once (in one field or
+    repeated fields) is answered 400 and its connection closed before the app sees it: RFC
+    9112 (6.1) forbids applying chunked twice, and a server that decodes it once (as the
+    HTTP server does) while something in front of it decodes it twice disagrees with that
+    proxy on where the body ends, which is request smuggling.
     """
 
     def __init__(self, app, budget: BodyBudget, timeout_s: float):
@@ -128,6 +135,11 @@ class BodyGuard:
     async def __call__(self, scope, receive, send):
         if scope["type"] != "http":
             await self.app(scope, receive, send)
+            return
+        if _chunked_twice(scope["headers"]):
+            refusal = JSONResponse({"detail": "Transfer-Encoding names chunked more than once"}, status_code=400,
+                                   headers={"Connection": "close"})
+            await refusal(scope, receive, send)
             return
         held = 0
         complete = False
@@ -165,6 +177,12 @@ class BodyGuard:
             await self.app(scope, guarded_receive, send)
         finally:
             self.budget.release(held)
+
+
+def _chunked_twice(headers) -> bool:
+    codings = [c.strip().lower() for name, value in headers if name.lower() == b"transfer-encoding"
+               for c in value.split(b",")]
+    return codings.count(b"chunked") > 1
 
 
 async def read_body(request: Request, limit: int, what: str = "") -> bytes:

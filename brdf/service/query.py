@@ -54,7 +54,7 @@ class Answer(NamedTuple):
     """An operation's answer: the body, the rows answered and, for binary rows, the shape
     headers (``None`` for JSON)."""
 
-    content: bytes | memoryview
+    content: bytes
     rows: int
     headers: dict[str, str] | None
 

@@ -30,15 +30,20 @@ BRDF_BODY_BUDGET_MB   request body bytes in flight in one worker, MiB           
 BRDF_BODY_TIMEOUT_S   seconds a request body may stall before the connection is  30
                       closed
 BRDF_MAX_QUEUED       queries waiting for a thread in one worker (503 beyond)    64
-BRDF_MAX_CONNECTIONS  connections and requests at once in one worker (uvicorn's  1024
-                      limit_concurrency; 503 beyond)
-BRDF_LOG_LEVEL        uvicorn log level                                          info
+BRDF_MAX_CONNECTIONS  connections served at once by one worker (granian's         1024
+                      backpressure; further ones wait in the socket backlog)
+BRDF_HEAD_TIMEOUT_S   seconds a request head (request line and headers) may take  10
+                      to arrive whole before the connection is closed
+BRDF_LOG_LEVEL        log level of the server and the service (critical, error,  info
+                      warning, info, debug)
 ====================  =========================================================  ==========
 """
 
 from __future__ import annotations
 
-from pydantic import Field
+from typing import Literal
+
+from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 
@@ -65,7 +70,13 @@ class Settings(BaseSettings):
     body_timeout_s: float = Field(30.0, gt=0)
     max_queued: int = Field(64, ge=0)
     max_connections: int = Field(1024, ge=1)
-    log_level: str = "info"
+    head_timeout_s: float = Field(10.0, ge=0.001)
+    log_level: Literal["critical", "error", "warning", "info", "debug"] = "info"
+
+    @field_validator("log_level", mode="before")
+    @classmethod
+    def _lower(cls, value):
+        return value.lower() if isinstance(value, str) else value
 
     def env(self) -> dict[str, str]:
         """These settings as ``BRDF_*`` environment variables (for worker processes)."""

@@ -133,7 +133,7 @@ def _wait_workers(log, workers: int, timeout: float, proc: subprocess.Popen) -> 
 def worker_pids(log) -> list[int]:
     """Pids of the processes that logged :data:`brdf.service.app.READY_LOG` in ``log`` (the
     server's output file) and are still running, in the order they became ready (a worker
-    that uvicorn restarted logs again under its new pid)."""
+    that the server started again logs again under its new pid)."""
     from .app import READY_LOG
 
     text = os.pread(log.fileno(), 1 << 24, 0).decode(errors="replace")
