@@ -28,6 +28,8 @@ from brdf.tabulate.tables import exr, merl
 from brdf.tabulate.tables import table as table_module
 from brdf.tabulate.tables.table import HalfAngleTable
 
+from hostile import loop_body
+
 # -- EXR ---------------------------------------------------------------------------------
 
 
@@ -246,14 +248,7 @@ def _with(model, nodes=(), inits=(), opsets=(), meta=None):
 
 def _loop_graph(iterations: int):
     """A Loop of ``iterations`` adding 1 to a scalar, its result the output ``f``."""
-    body = helper.make_graph(
-        [helper.make_node("Identity", ["cond_in"], ["cond_out"]), helper.make_node("Add", ["v_in", "one"], ["v_out"])],
-        "body", [helper.make_tensor_value_info("i", TensorProto.INT64, []),
-                 helper.make_tensor_value_info("cond_in", TensorProto.BOOL, []),
-                 helper.make_tensor_value_info("v_in", TensorProto.FLOAT, [])],
-        [helper.make_tensor_value_info("cond_out", TensorProto.BOOL, []),
-         helper.make_tensor_value_info("v_out", TensorProto.FLOAT, [])],
-        initializer=[numpy_helper.from_array(np.array(1, np.float32), "one")])
+    body = loop_body()
     return helper.make_node("Loop", ["M", "cond", "v0"], ["f_loop"], body=body), [
         numpy_helper.from_array(np.array(iterations, np.int64), "M"),
         numpy_helper.from_array(np.array(True), "cond"), numpy_helper.from_array(np.array(0, np.float32), "v0")]
@@ -408,11 +403,17 @@ def test_the_tabulate_layer_keeps_no_bake_nobody_holds():
     a = models.from_spec(spec)
     b = models.from_spec({**spec, "interpolation": "nearest"})
     assert a.values is b.values
+    source = models.registry.parse_spec(spec["source"])  # as the bake cache keys it
+
+    def held() -> bool:  # other tests' bakes, of other sources, may be there too
+        return any(json.loads(k)["source"] == source for k in list(tabulate_specs._bakes.keys()))
+
+    assert held()
     values = weakref.ref(a.values)
     del a, b
     gc.collect()
     assert values() is None
-    assert all(json.loads(k)["source"]["albedo"] != 0.25 for k in list(tabulate_specs._bakes.keys()))
+    assert not held()
     c = models.from_spec(spec)
     assert models.from_spec(spec).values is c.values  # baked again, shared again
 
