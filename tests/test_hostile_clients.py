@@ -350,15 +350,6 @@ def test_connections_that_send_nothing_leave_new_ones_answered(port):
             c.close()
 
 
-#: what uvicorn's httptools protocol (the server of `brdf serve`) cannot do with its
-#: documented settings: no head-size limit, no head-read deadline, and every pipelined head
-#: queued (see the closing note of issue 18 and docs/performance.md); strict, so that a
-#: server which does them turns these into failures to remove the marks
-UVICORN_GAP = pytest.mark.xfail(strict=True, reason="uvicorn (httptools): no head limit, head deadline or "
-                                "pipelining bound among its documented settings")
-
-
-@UVICORN_GAP
 def test_connections_that_send_nothing_are_closed(port):
     """Issue 18: a head not complete within 10 s (a setting) closes the connection."""
     conns = _idle_and_partial(port)
@@ -370,7 +361,6 @@ def test_connections_that_send_nothing_are_closed(port):
             c.close()
 
 
-@UVICORN_GAP
 @pytest.mark.parametrize("shape", ["one long line", "many lines"])
 def test_a_head_over_64_kib_is_431(port, shape):
     if shape == "one long line":
@@ -379,6 +369,20 @@ def test_a_head_over_64_kib_is_431(port, shape):
         fields = [(f"X-Junk-{i}", "b" * 100) for i in range(1000)]
     with Conn(port, WAIT_S) as c:
         c.send(request("GET", "/healthz", headers=fields))
+        r = c.response()
+        assert r.status == 431, r
+
+
+def test_a_head_over_64_kib_trickled_is_431(port):
+    """The same head sent in 4 KiB pieces, each read on its own: the limit is on the head
+    the server holds, not on one read."""
+    head = request("GET", "/healthz", headers=[(f"X-Junk-{i}", "c" * 100) for i in range(700)])
+    assert len(head) > 64 << 10
+    with Conn(port, WAIT_S) as c:
+        for at in range(0, len(head), 4096):
+            if not c.send(head[at:at + 4096]):  # refused before the end: fine
+                break
+            time.sleep(0.005)
         r = c.response()
         assert r.status == 431, r
 
@@ -405,7 +409,6 @@ def test_a_client_that_pipelines_without_reading_holds_bounded_memory(port, work
         assert np.array(first.json()["wi"]).shape == (MAX_JSON_ROWS, 3)
 
 
-@UVICORN_GAP
 def test_a_client_that_pipelines_tiny_requests_without_reading_holds_bounded_memory(port, workers):
     """8 MiB of pipelined 38-byte heads (about 220,000 requests) on one connection that never
     reads its answers, with a small receive window: once the unsent answers pass a bound

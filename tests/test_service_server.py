@@ -34,7 +34,7 @@ HEALTHZ = b"GET /healthz HTTP/1.1\r\nHost: x\r\n"
 
 
 def test_settings_map_onto_granians_options():
-    from granian.constants import Interfaces
+    from granian.constants import Interfaces, RuntimeModes
 
     options = cli.granian_options(Settings(head_timeout_s=2.5, max_connections=7, workers=3, port=1234,
                                            log_level="WARNING"))
@@ -43,6 +43,7 @@ def test_settings_map_onto_granians_options():
     assert (options["workers"], options["port"], options["backpressure"]) == (3, 1234, 7)
     http1 = options["http1_settings"]
     assert (http1.header_read_timeout, http1.max_buffer_size, http1.keep_alive) == (2500, cli.HEAD_MAX_BYTES, True)
+    assert options["runtime_mode"] == RuntimeModes.st  # one I/O thread per worker
     assert options["log_level"] == "warning"
     assert options["log_dictconfig"]["loggers"]["brdf.service"]["level"] == "WARNING"
 

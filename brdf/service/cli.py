@@ -50,9 +50,11 @@ def granian_options(settings) -> dict:
 
     ``backpressure`` bounds the connections one worker serves at once (see the module
     docstring); ``http1_settings`` bounds the request head's size and the time it may take;
-    keep-alive stays on.
+    keep-alive stays on. The Rust runtime is single-threaded (``runtime_mode`` ``st``): one
+    I/O thread per worker beside the event loop, so that on a small machine the workers'
+    I/O threads do not take cores from the models' threads.
     """
-    from granian.constants import HTTPModes, Interfaces
+    from granian.constants import HTTPModes, Interfaces, RuntimeModes
     from granian.http import HTTP1Settings
     from granian.log import LogLevels
 
@@ -60,6 +62,7 @@ def granian_options(settings) -> dict:
         "address": settings.host, "port": settings.port, "interface": Interfaces.ASGI, "factory": True,
         "workers": settings.workers, "http": HTTPModes.http1, "websockets": False,
         "backpressure": settings.max_connections, "respawn_failed_workers": True,
+        "runtime_mode": RuntimeModes.st,
         "http1_settings": HTTP1Settings(header_read_timeout=int(settings.head_timeout_s * 1000),
                                         keep_alive=True, max_buffer_size=HEAD_MAX_BYTES),
         "log_level": LogLevels(settings.log_level), "log_access": False,
