@@ -237,3 +237,21 @@ def test_an_adaptive_table_is_chosen_for_memory_where_it_is_smaller():
     assert fixed and d["representation"] == "adaptive" and d["bytes"] < min(c["bytes"] for c in fixed)
     assert d["bytes"] == brdf.values.nbytes + int(np.prod(brdf.shape)) * (brdf.channels + 1) * 4
     assert metrics.projected_rmse(brdf, models.from_spec(source), n=FRESH_PAIRS, seed=FRESH_SEED) <= max_error
+
+
+def test_threads_resolving_one_spec_choose_it_once(monkeypatch):
+    import threading
+
+    measures = []
+    real_measure = choose.measure
+    monkeypatch.setattr(choose, "measure", lambda b, r: measures.append(1) or real_measure(b, r))
+    spec = auto(SMOOTH, 0.003)
+    records = []
+    threads = [threading.Thread(target=lambda: records.append(choose.choose(spec))) for _ in range(3)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=120)
+    assert len(records) == 3 and sum(not r["cached"] for r in records) == 1
+    assert len(measures) == next(len([c for c in r["considered"] if "error" in c and c["kind"] != "exact"])
+                                 for r in records if not r["cached"])

@@ -138,6 +138,9 @@ log = logging.getLogger("brdf.tabulate")
 _memo: "OrderedDict[str, dict]" = OrderedDict()
 _memo_lock = threading.Lock()
 _default_cache_dir: Path | None = None
+#: a lock per key being chosen (threads choosing the same wait for the first)
+_choosing: dict[str, threading.Lock] = {}
+_choosing_lock = threading.Lock()
 
 
 # -- the spec --------------------------------------------------------------------------------
@@ -453,6 +456,22 @@ def _choose(request: dict, cache_dir, use_cache: bool):
         record = read_choice(key, cache_dir)
         if record is not None:
             return {**record, "cached": True}, None
+    with _choosing_lock:  # one choice per key at a time: a second caller waits, then reads it
+        lock = _choosing.setdefault(key, threading.Lock())
+    try:
+        with lock:
+            if use_cache:
+                record = read_choice(key, cache_dir)
+                if record is not None:
+                    return {**record, "cached": True}, None
+            return _measure_and_choose(request, key, cache_dir)
+    finally:
+        with _choosing_lock:
+            if not lock.locked():
+                _choosing.pop(key, None)
+
+
+def _measure_and_choose(request: dict, key: str, cache_dir):
     t0 = time.perf_counter()
     reference_brdf = build(request["source"])
     channels = int(reference_brdf.channels)
