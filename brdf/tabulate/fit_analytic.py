@@ -39,8 +39,9 @@ with one and two lobes, to the MERL measurements. Here:
   ``error_pairs`` uniform pairs from a seed stream other than the fitting pairs'
   (:func:`fit_seed_sequence`, :func:`error_seed`), on the spec as written (rounded).
 
->>> fit = fit_analytic("chrome", "microfacet", lobes=2)   # doctest: +SKIP
->>> fit.error, fit.spec["model"]                           # doctest: +SKIP
+>>> fit = fit_analytic({"model": "nbrdf", "material": "chrome"}, "microfacet", lobes=2)
+>>> fit.error, fit.spec["model"]          # E on 2^20 independent pairs, "sum"
+>>> fit.save("chrome-ggx2.json")          # the spec with its "fit" block
 """
 
 from __future__ import annotations
