@@ -89,6 +89,9 @@ NEURAL_SIZES = ((8, 8), (21, 21), (64, 64))
 NEURAL_EPOCHS = 40
 #: error targets of the adaptive-table rungs
 ADAPTIVE_TARGETS = (0.01, 0.001)
+#: bins per axis the ladder's adaptive search may reach: a 256^3 bake of a slow reference (the
+#: packaged fits evaluate about 0.5 M pairs/s on 2 cores) takes longer than a whole ladder may
+ADAPTIVE_MAX_BINS = 128
 #: (model, lobes) of the analytic-fit rungs of measured materials
 ANALYTIC_FITS = (("microfacet", 1), ("cook-torrance", 2))
 #: outgoing polar angles (degrees) of the sampling efficiency; phi_o = 40 degrees
@@ -305,7 +308,8 @@ def _build_adaptive(ctx: BuildContext, max_error: float) -> BRDF:
     sizes = {"pairs": 1 << 16, "search_pairs": 1 << 14} if ctx.quick else {}
     t0 = time.perf_counter()
     try:
-        table = adaptive_bake(ctx.material.reference, max_error, seed=ctx.seed, **sizes)
+        table = adaptive_bake(ctx.material.reference, max_error, seed=ctx.seed, max_bins=ADAPTIVE_MAX_BINS,
+                              **sizes)
     except ValueError as e:  # a target the search cannot reach (the message says how close it got)
         raise RungUnavailable(str(e)) from None
     ctx.build_s = time.perf_counter() - t0
