@@ -799,6 +799,7 @@ def write_atomically(path: str, text: str) -> None:
             f.write(text)
             f.flush()
             os.fsync(f.fileno())
+        os.chmod(tmp, 0o644)  # mkstemp's file is private; a report is not
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(OSError):
