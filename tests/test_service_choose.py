@@ -72,8 +72,11 @@ def counted(monkeypatch):
     return calls
 
 
-def scene(client, body) -> list[dict]:
-    r = client.post("/v1/scenes", json={"needs": ["eval"], **body})
+AUTH = {"Authorization": "Bearer s3cret"}  # the token of app_for's settings
+
+
+def scene(client, body, headers=AUTH) -> list[dict]:
+    r = client.post("/v1/scenes", json={"needs": ["eval"], **body}, headers=headers)
     assert r.status_code == 200, r.text
     return r.json()["materials"]
 
@@ -173,6 +176,26 @@ def test_bad_budgets_are_4xx_with_a_json_detail(tmp_path, change):
         assert 400 <= r.status_code < 500, r.text
         assert r.json()["detail"]
         assert not list((tmp_path / "choices").glob("*.json"))
+
+
+@pytest.mark.parametrize("headers", [{}, {"Authorization": "Bearer wrong"}])
+def test_a_budget_not_chosen_yet_needs_the_token(tmp_path, counted, headers):
+    """Without the token (or with a wrong one) a new budget is 401 / 403, naming the material,
+    and nothing is measured, built or stored; once a writer's scene has chosen it, the same
+    budget is open to every client and builds only the chosen representation."""
+    body = {"materials": ["gold"], "max_error": 0.02}
+    with TestClient(app_for(make_catalog(tmp_path))) as c:
+        r = c.post("/v1/scenes", json=body, headers=headers)
+        assert r.status_code in (401, 403) and "'gold'" in r.json()["detail"] and "token" in r.json()["detail"], r.text
+        assert counted == {"builds": [], "measures": 0}
+        assert not list((tmp_path / "choices").glob("*.json"))
+        (chosen,) = scene(c, body)
+        counted.update(builds=[], measures=0)
+        (again,) = scene(c, body, headers=headers)
+        assert again["id"] == chosen["id"] and again["choice"]["cached"]
+        assert counted["measures"] == 0
+        r = c.post("/v1/scenes", json={**body, "max_error": 0.03}, headers=headers)  # another budget
+        assert r.status_code in (401, 403), r.text
 
 
 def test_a_corrupted_stored_choice_is_chosen_again_not_a_crash(tmp_path, counted):

@@ -438,6 +438,12 @@ def _public(c: dict) -> dict:
     return out
 
 
+def is_chosen(spec, cache_dir=None) -> bool:
+    """Whether the choice for auto spec ``spec`` is stored (in memory or on disk): resolving
+    it then measures nothing and builds only the chosen representation."""
+    return read_choice(cache_key(check_auto_spec(spec)), cache_dir) is not None
+
+
 def choose(spec, cache_dir=None, use_cache: bool = True) -> dict:
     """The choice for an auto spec: read from the cache, or measured and stored.
 

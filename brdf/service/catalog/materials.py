@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from brdf import models
+from brdf.tabulate import choose
 
 from . import scenes
 from .cache import MemoryCache
@@ -224,6 +225,19 @@ class Catalog:
         for old in forgotten:
             self.cache.drop(old)
         return entry.id
+
+    def unchosen(self, budgets: dict, wavelengths=None) -> list[str]:
+        """The ids of ``budgets`` ({id: {"max_error", "optimize"}}) whose choice within that
+        budget is not stored yet: preparing them would measure candidates, bake tables and
+        maybe fit models, and store the choice for every client (:mod:`.scenes`)."""
+        out = []
+        for material_id, budget in budgets.items():
+            held = self.derived.get(material_id)
+            base = self.entry(held[1]) if held is not None else self.entry(material_id)
+            spec = scenes.budget_spec(scenes.with_wavelengths(base.spec, wavelengths), budget)
+            if not choose.is_chosen(spec):
+                out.append(material_id)
+        return out
 
     def _derived_entry(self, material_id: str) -> Entry | None:
         """The derived material of that id, while its base exists with the spec it was

@@ -2,16 +2,20 @@
 
 Preparing is open to every client (no token) because it changes no material's answers:
 wavelengths other than a material's own are served by derived materials, whose ids the
-answer gives (:mod:`brdf.service.catalog.scenes`).
+answer gives (:mod:`brdf.service.catalog.scenes`). An error budget whose choice is stored
+(by a start-up scene, or an earlier scene with the token) is open too; one not chosen yet
+needs the token, like a write: choosing measures candidates, bakes tables and may fit
+models (seconds to minutes of a worker), and stores the choice for every client.
 """
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Depends
+from fastapi import APIRouter, Depends, Header, HTTPException
 from starlette.concurrency import run_in_threadpool
 
 from ..catalog import Catalog
-from ..deps import get_catalog
+from ..deps import get_catalog, get_settings, require_writer
+from ..settings import Settings
 from ..schemas import Error, SceneRequest, SceneResponse
 from ._docs import BAD_INPUT, NOT_FOUND
 
@@ -34,9 +38,15 @@ def scene_budgets(scene: SceneRequest) -> dict:
 @router.post("/scenes", summary="load the named materials and build what the needs use; other channels "
              "(wavelengths) get derived materials <id>.nm<C>-<hash>, named in the answer",
              responses={**NOT_FOUND, **BAD_INPUT,
+                        401: {"model": Error, "description": "a budget not chosen yet, without the token"},
+                        403: {"model": Error, "description": "a budget not chosen yet, with a wrong token or none "
+                              "configured"},
                         409: {"model": Error, "description": "a catalog material has the derived id"},
                         413: {"model": Error, "description": "a derived material larger than the cache budget"}})
-async def prepare_scene(scene: SceneRequest, catalog: Catalog = Depends(get_catalog)) -> SceneResponse:
+async def prepare_scene(scene: SceneRequest, catalog: Catalog = Depends(get_catalog),
+                        authorization: str | None = Header(None, description="Bearer <BRDF_API_TOKEN>: needed "
+                                                           "for a budget not chosen yet"),
+                        settings: Settings = Depends(get_settings)) -> SceneResponse:
     """Build the named materials and what ``needs`` uses of them, and report time and memory.
 
     ``channels`` other than a material's own (a list of wavelengths, at most 64) never change
@@ -50,7 +60,18 @@ async def prepare_scene(scene: SceneRequest, catalog: Catalog = Depends(get_cata
     representation (by ``optimize``) whose error E is shown within the budget at 95 %
     confidence, as a derived material ``<id>.auto-<hash>``; the answer says per material
     what was chosen (``choice``), and the choice is stored so that the same scene started
-    again measures and bakes nothing but the chosen representation.
+    again measures and bakes nothing but the chosen representation. A budget not chosen yet
+    needs the token (401 / 403 otherwise, naming the materials).
     """
-    return await run_in_threadpool(catalog.prepare_scene, scene.materials, scene.needs,
-                                   scene_wavelengths(scene), budgets=scene_budgets(scene))
+    budgets, wavelengths = scene_budgets(scene), scene_wavelengths(scene)
+    if budgets:
+        unchosen = await run_in_threadpool(catalog.unchosen, budgets, wavelengths)
+        if unchosen:
+            try:
+                await require_writer(authorization, settings)
+            except HTTPException as e:
+                raise HTTPException(e.status_code, f"{e.detail}: choosing a representation within a new budget "
+                                    f"(for {', '.join(map(repr, unchosen[:5]))}) needs the token; a budget "
+                                    "chosen before needs none", headers=e.headers) from None
+    return await run_in_threadpool(catalog.prepare_scene, scene.materials, scene.needs, wavelengths,
+                                   budgets=budgets)
