@@ -160,7 +160,11 @@ LIMITS = """
   most of E, so E on 2^18 search pairs, on the 2^20 confirming pairs and on the
   re-measurement differ by 10-20 %. The search stops on the search E and returns only a
   table whose confirmed E is within the target, so the confirmed E of a sharp material
-  often lies well under the target: bytes a less noisy estimator would save.
+  often lies well under the target: bytes a less noisy estimator would save. The other
+  way round, on the common re-measurement an adaptive table may come out over its target
+  (nickel: 0.385 % against 0.333 %); the MERL grid then comes out over its own E on the
+  same pairs too (0.376 %): the target is E on one set of pairs, and the two tables are
+  alike on the common set.
 * **Greedy.** Each step grows one axis by 1.25 (or 1.25^2); the shrink pass afterwards
   undoes growth a later step made unnecessary, but nothing proves the grid the smallest.
 * **EXR files need no new header.** `brdfShape` and `brdfThetaHalf` already give any
