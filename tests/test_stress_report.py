@@ -190,7 +190,7 @@ PLANTED = {
 
 @pytest.fixture
 def planted():
-    """Register the test-only models (and remove them: the registry has no public unregister)."""
+    """Register the test-only models, and remove them after."""
     classes = [Control, GainsEnergyHonestly, *PLANTED]
     for cls in classes:
         registry.register(cls)
@@ -198,7 +198,7 @@ def planted():
         yield
     finally:
         for cls in classes:
-            registry._MODELS.pop(cls.name, None)
+            registry.unregister(cls.name)
     assert not {c.name for c in classes} & set(registry.all_names())
 
 

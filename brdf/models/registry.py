@@ -37,6 +37,11 @@ def register(cls):
     return cls
 
 
+def unregister(name: str) -> None:
+    """Remove a model added with :func:`register` (a test's own model, when it is done)."""
+    _MODELS.pop(name, None)
+
+
 def register_factory(name: str, factory: Callable[[dict], object], describe: dict) -> None:
     """Register a model built by another layer (tables, neural nets): ``factory(spec)``.
 
