@@ -89,8 +89,10 @@ NEURAL_SIZES = ((8, 8), (21, 21), (64, 64))
 NEURAL_EPOCHS = 40
 #: error targets of the adaptive-table rungs
 ADAPTIVE_TARGETS = (0.01, 0.001)
-#: bins per axis the ladder's adaptive search may reach: a 256^3 bake of a slow reference (the
-#: packaged fits evaluate about 0.5 M pairs/s on 2 cores) takes longer than a whole ladder may
+#: bins per axis the ladder's adaptive search may reach for targets below 1 % (256, the search's
+#: own limit, at 1 % and above): a fine target grows every axis, and a search among bakes of up
+#: to 256^3 bins of a slow reference (the packaged fits evaluate about 0.5 M pairs/s on 2 cores)
+#: ran for more than 5 minutes on MERL chrome, longer than a whole ladder may take
 ADAPTIVE_MAX_BINS = 128
 #: (model, lobes) of the analytic-fit rungs of measured materials
 ANALYTIC_FITS = (("microfacet", 1), ("cook-torrance", 2))
@@ -308,8 +310,8 @@ def _build_adaptive(ctx: BuildContext, max_error: float) -> BRDF:
     sizes = {"pairs": 1 << 16, "search_pairs": 1 << 14} if ctx.quick else {}
     t0 = time.perf_counter()
     try:
-        table = adaptive_bake(ctx.material.reference, max_error, seed=ctx.seed, max_bins=ADAPTIVE_MAX_BINS,
-                              **sizes)
+        table = adaptive_bake(ctx.material.reference, max_error, seed=ctx.seed,
+                              max_bins=256 if max_error >= 0.01 else ADAPTIVE_MAX_BINS, **sizes)
     except ValueError as e:  # a target the search cannot reach (the message says how close it got)
         raise RungUnavailable(str(e)) from None
     ctx.build_s = time.perf_counter() - t0
