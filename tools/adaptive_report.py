@@ -93,7 +93,8 @@ Bytes are stored bytes, bins x 3 channels x 4 (float32, as in the EXR); the line
 array in memory is 16 bytes a bin for both, so the ratio is the same. Both tables' E are
 re-measured on one further set of 2^20 pairs (column "E re-measured"): E of a sharp
 material varies by 10-20 % between sets of 2^20 uniform pairs, because a few pairs near the
-specular peak carry most of it.
+specular peak carry most of it. "search s" is the wall time of the search on a 2-core
+machine shared with other work, so a rough guide only.
 """
 
 
@@ -121,7 +122,9 @@ def markdown(rows: list[dict], wanted: int) -> str:
     lines.append("")
     ratios = sorted(r["ratio"] for r in ok)
     lines.append(f"Ran {len(rows)} of {wanted} materials; 10x fewer bytes or better on {ten} of them"
-                 + (f", median ratio {ratios[len(ratios) // 2]:.1f}x." if ratios else "."))
+                 + (f", median ratio {ratios[len(ratios) // 2]:.1f}x." if ratios else ".")
+                 + (" The goal, 10x fewer bytes at MERL's own E on at least half of the 12, is "
+                    + ("met." if 2 * ten >= wanted else "not met.")))
     if ok:
         lines.append("")
         lines.append(f"theta_d >= 60 deg holds {100 * ok[0]['grazing_pair_share']:.0f} % of the uniform pairs; "
@@ -165,6 +168,16 @@ LIMITS = """
   (nickel: 0.385 % against 0.333 %); the MERL grid then comes out over its own E on the
   same pairs too (0.376 %): the target is E on one set of pairs, and the two tables are
   alike on the common set.
+* **A few pairs can mislead the search.** For two-layer gold the search E on its 2^18
+  pairs stayed over the target (1.70 %) while theta_h grew from about 94 bins, because a few
+  pairs at its very sharp peak carry that E and a finer theta_h grid moves bin centres
+  past them (the error is not monotone in the bin count); the greedy search then grew
+  theta_d and phi_d to 256, where they do not help, before theta_h. The table returned is
+  within the target (confirmed 0.70 %) but five times larger than the MERL grid.
+  Confirming E after every step that lowers the search E by less than 2 % was tried and
+  did not change it: the confirming pairs stayed over the target too until theta_h grew.
+  A more robust search E (the median over several pair sets, or pairs stratified in
+  theta_h) is the next step.
 * **Greedy.** Each step grows one axis by 1.25 (or 1.25^2); the shrink pass afterwards
   undoes growth a later step made unnecessary, but nothing proves the grid the smallest.
 * **EXR files need no new header.** `brdfShape` and `brdfThetaHalf` already give any
