@@ -777,7 +777,7 @@ def _num(x, fmt="{:.3g}") -> str:
 
 
 def _best(r) -> str:
-    return f"`{r.name}` (E {100 * r.error:.3g} %, {r.eval_rate / 1e6:.3g} M evals/s)" if r else "none measured"
+    return f"`{r.name}` (E {100 * r.error:.3g} %, {r.eval_rate / 1e6:.3g} M evals/s)" if r else "none within it"
 
 
 def markdown(results: list[LadderResult]) -> str:
@@ -806,7 +806,7 @@ def markdown(results: list[LadderResult]) -> str:
                 row.append(" / ".join(_num(r.service[k] / 1e6) for k in ("eval", "pdf", "sample"))
                            if r.service else "-")
             row += [_bytes(r.memory_bytes), _bytes(r.disk_bytes), _num(r.build_s, "{:.2f}"),
-                    " / ".join(_num(v, "{:.2f}") for v in (r.eta or {}).values()) or "-"]
+                    " / ".join(_num(v, "{:.2g}") for v in (r.eta or {}).values()) or "-"]
             lines.append("| " + " | ".join(row) + " |")
         lines.append("")
         for budget in BUDGETS:
