@@ -277,18 +277,10 @@ class _Diffuse(_Block):
 
 
 class _Model:
-    """Evaluates specs on the fitting pairs (the wavelengths of the source added)."""
+    """Evaluates lobe specs on the fitting pairs."""
 
-    def __init__(self, wi, wo, wavelengths):
-        self.wi, self.wo, self.wavelengths = wi, wo, wavelengths
-
-    def build(self, spec):
-        if self.wavelengths is not None:
-            spec = {**spec, "wavelengths": self.wavelengths}
-        return models.from_spec(spec)
-
-    def eval(self, spec):
-        return self.build(spec).eval(self.wi, self.wo)
+    def __init__(self, wi, wo):
+        self.wi, self.wo = wi, wo
 
     def eval_grey(self, spec):
         """(N, 1) values of a spec whose channels are all equal, evaluated at one wavelength."""
@@ -532,7 +524,7 @@ def fit_analytic(source, model: str, lobes: int = 1, seed: int = 0, pairs: int =
     if not rms > 0 or not math.isfinite(rms):
         raise ValueError("source: reflects nothing on the fitting pairs (or not finite); nothing to fit")
     weight = (sw / rms)[:, None]
-    evaluator = _Model(wi, wo, wavelengths)
+    evaluator = _Model(wi, wo)
     blocks = _blocks(model, lobes, evaluator, channels, pairs)
     lo = np.concatenate([b.lo for b in blocks])
     hi = np.concatenate([b.hi for b in blocks])
