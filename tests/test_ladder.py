@@ -304,3 +304,15 @@ def test_terminated_run_leaves_no_file_and_no_temporary(tmp_path):
     assert "interrupted; nothing written" in rest
     assert not out.exists() or os.listdir(out) == []
     assert os.listdir(tmp) == []
+
+
+def test_service_rates_of_the_same_representations():
+    """``service=True``: a ``brdf serve`` subprocess holds every rung (the table by its saved
+    EXR file) and answers as the in-process representation does, to float32 rounding."""
+    rungs = [ladder.default_rungs(GGX)[0]] + _tables(GGX, [(16, 16, 32)], ("nearest",))
+    result = ladder.run_ladder(GGX, rungs, service=True, **SMALL)
+    for r in result.rungs:
+        assert set(r.service) == {"eval", "pdf", "sample", "eval_difference"}
+        assert all(_finite(r.service[k]) and r.service[k] > 0 for k in ("eval", "pdf", "sample"))
+        assert r.service["eval_difference"] < 1e-5, r.name
+    assert "service eval / pdf / sample M/s" in ladder.markdown([result])

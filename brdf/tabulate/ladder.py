@@ -672,12 +672,25 @@ def _wait_ready(url: str, proc, timeout: float) -> None:
     raise RuntimeError(f"brdf serve did not answer within {timeout:g} s")
 
 
+def _served_difference(client, material_id, brdf, wi, wo) -> float:
+    """Largest |f_served - f| / max |f| over the pairs (the wire carries float32 directions,
+    so the in-process side is evaluated on the same rounded directions): how far the served
+    representation is from the one measured in-process."""
+    wi32, wo32 = (np.asarray(a, np.float32).astype(np.float64) for a in (wi, wo))
+    f = brdf.eval(wi32, wo32)
+    served = np.asarray(client.eval(material_id, wi32, wo32), dtype=np.float64)
+    scale = float(np.max(np.abs(f))) or 1.0
+    return float(np.max(np.abs(served - f))) / scale
+
+
 def measure_service(built, n: int, repeats: int, timer, seed: int, say=lambda text: None,
                     timeout: float = 600.0) -> None:
     """Rates of every built rung over HTTP: one ``brdf serve`` subprocess on a free loopback port
     whose catalog holds the rungs (``rung-K``: their saved files or specs), queried with
     ``brdf_client.Client`` in binary, :data:`SERVICE_BATCH`-row requests, 2 in flight; each
-    :class:`RungResult` gets ``service = {"eval", "pdf", "sample"}`` in queries per second."""
+    :class:`RungResult` gets ``service = {"eval", "pdf", "sample"}`` in queries per second, and
+    ``"eval_difference"``: the largest difference of the served eval from the in-process one,
+    relative to the largest value (a check that the service holds the representation measured)."""
     from brdf_client import Client
 
     entries = [{"id": f"rung-{k}", "spec": spec, "description": res.name}
@@ -685,7 +698,7 @@ def measure_service(built, n: int, repeats: int, timer, seed: int, say=lambda te
     if not entries:
         return
     rng = np.random.default_rng(seed)
-    n = max(n, 4 * SERVICE_BATCH)
+    n = max(n, SERVICE_CONCURRENCY * SERVICE_BATCH)  # at least one full batch per request in flight
     wi, wo, u = _hemisphere(rng, n), _hemisphere(rng, n), rng.random((n, 3))
     with tempfile.TemporaryDirectory(prefix="brdf-ladder-serve-") as folder:
         catalog = os.path.join(folder, "catalog.json")
@@ -706,7 +719,7 @@ def measure_service(built, n: int, repeats: int, timer, seed: int, say=lambda te
                     tail = f.read()[-600:].decode(errors="replace").strip().splitlines()
                 raise RuntimeError(f"{e}: {tail[-1] if tail else ''}") from None
             with Client(url, chunk_rows=SERVICE_BATCH, concurrency=SERVICE_CONCURRENCY, timeout=300) as client:
-                for k, (res, spec, _) in enumerate(built):
+                for k, (res, spec, brdf) in enumerate(built):
                     if spec is None:
                         continue
                     mid = f"rung-{k}"
@@ -715,6 +728,7 @@ def measure_service(built, n: int, repeats: int, timer, seed: int, say=lambda te
                         "eval": n / timer(lambda: client.eval(mid, wi, wo), repeats),
                         "pdf": n / timer(lambda: client.pdf(mid, wi, wo), repeats),
                         "sample": n / timer(lambda: client.sample(mid, wo, u), repeats),
+                        "eval_difference": _served_difference(client, mid, brdf, wi[:4096], wo[:4096]),
                     }
         finally:
             proc.terminate()
