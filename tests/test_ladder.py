@@ -316,3 +316,14 @@ def test_service_rates_of_the_same_representations():
         assert all(_finite(r.service[k]) and r.service[k] > 0 for k in ("eval", "pdf", "sample"))
         assert r.service["eval_difference"] < 1e-5, r.name
     assert "service eval / pdf / sample M/s" in ladder.markdown([result])
+
+
+def test_rung_names_may_belong_to_either_kind_of_material(tmp_path):
+    """``--rungs exact`` with an analytic and a measured material: the measured one has no
+    ``exact`` rung, which is not an error (a name on no ladder at all is)."""
+    out = tmp_path / "out"
+    rc = _main(["tradeoff", "white-lambert", "merl-pink-felt", "--quick", "--out", str(out), "--pairs", "4096",
+                "--rungs", "exact", "reference"])
+    assert rc == 0
+    data = json.loads((out / "tradeoff.json").read_text())
+    assert [[r["name"] for r in m["rungs"]] for m in data] == [["exact"], ["reference"]]

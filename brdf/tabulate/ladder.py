@@ -1062,7 +1062,11 @@ def run_tradeoff(args) -> int:
     try:
         sources = resolve_sources(args.sources)
         materials = [material(src, mid) for mid, src in sources]
-        ladders = [select_rungs(default_rungs(m.spec, m.measured, args.quick), args.rungs) for m in materials]
+        full = [default_rungs(m.spec, m.measured, args.quick) for m in materials]
+        if args.rungs:  # a name must be on some material's ladder (``exact`` is on analytic ones only)
+            select_rungs([r for rungs in full for r in rungs], args.rungs)
+        ladders = [[r for r in rungs if not args.rungs or r.name in args.rungs or r.kind in args.rungs]
+                   for rungs in full]
     except ValueError as e:
         raise UsageError(str(e)) from None
     if os.path.exists(args.out) and not os.path.isdir(args.out):
