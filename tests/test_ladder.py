@@ -120,6 +120,7 @@ def test_every_figure_present_and_finite_in_the_json():
     assert data["rungs"][-1]["skipped"] == "not available here" and data["rungs"][-1]["error"] is None
     neural = data["rungs"][2]
     assert neural["spec"]["model"] == "neural" and neural["memory_bytes"] > 0
+    assert neural["info"]["budget"]["time_budget_s"] == ladder.NEURAL_TIME_BUDGET_S
     table = data["rungs"][1]
     assert table["memory_bytes"] >= 16 * 16 * 32 * 3 * 8  # at least its float64 values
     assert data["pareto"] and set(data["pareto"]) <= {r["name"] for r in data["rungs"]}

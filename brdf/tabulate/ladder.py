@@ -87,6 +87,10 @@ NEURAL_SIZES = ((8, 8), (21, 21), (64, 64))
 #: epochs of the neural rungs: half of the default fit's (:data:`brdf.tabulate.neural.fit.EPOCHS`),
 #: so that three fits keep a material's ladder within the issue's 10 minutes on 2 cores
 NEURAL_EPOCHS = 40
+#: wall-clock cap of each neural rung's training (:func:`brdf.tabulate.neural.fit.fit`'s
+#: ``time_budget_s``): three fits stay within 6 of the ladder's 10 minutes on a loaded machine;
+#: a fit that hits it keeps its best epoch so far (``info["budget"]`` of the rung says so)
+NEURAL_TIME_BUDGET_S = 120.0
 #: error targets of the adaptive-table rungs
 ADAPTIVE_TARGETS = (0.01, 0.001)
 #: bins per axis the ladder's adaptive search may reach for targets below 1 % (256, the search's
@@ -199,6 +203,7 @@ class BuildContext:
     service_spec: dict | None = None
     build_s: float = 0.0
     spec: dict | None = None
+    info: dict | None = None
 
 
 class RungUnavailable(Exception):
@@ -292,9 +297,13 @@ def _build_neural(ctx: BuildContext, hidden, epochs=None, samples=None) -> BRDF:
     samples = settings["samples"] if samples is None else samples
     threads = max(1, min(os.cpu_count() or 1, 64))
     t0 = time.perf_counter()
+    budget = None if ctx.quick else NEURAL_TIME_BUDGET_S
     result = fit(ctx.material.reference, hidden=hidden, epochs=epochs, samples=samples, seed=ctx.seed,
-                 threads=threads, progress=False, validation_pairs=0)
+                 threads=threads, progress=False, validation_pairs=0,
+                 **({"time_budget_s": budget} if budget else {}))
     ctx.build_s = time.perf_counter() - t0
+    settings = result.settings if isinstance(result.settings, dict) else {}
+    ctx.info = {k: settings[k] for k in ("restarts", "chosen_restart", "kept_epoch", "budget") if k in settings}
     path = os.path.join(ctx.workdir, "neural-{}.onnx".format("x".join(map(str, hidden))))
     result.save(path)
     brdf = NeuralBRDF(path, threads=threads)
@@ -428,6 +437,7 @@ class RungResult:
     image_error: float | None = None    # relative RMSE of the lit sphere against the reference's
     eta: dict | None = None             # theta_o (deg, as text) -> eta
     measure_s: float | None = None
+    info: dict | None = None            # what the build reports of itself (a fit's restarts, budget)
 
     @property
     def ns_per_query(self) -> float | None:
@@ -621,7 +631,7 @@ def run_ladder(source, rungs=None, pairs: int = metrics.DEFAULT_PAIRS, seed: int
                 continue
             finally:
                 seconds["build"] += time.perf_counter() - t0
-            res.build_s, res.spec = float(ctx.build_s), ctx.spec
+            res.build_s, res.spec, res.info = float(ctx.build_s), ctx.spec, ctx.info
             res.disk_bytes = _file_bytes(ctx.file)
             say(f"{mat.id}: [{k + 1}/{len(rungs)}] {rung.name}: measure")
             t0 = time.perf_counter()
