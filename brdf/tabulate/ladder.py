@@ -15,9 +15,11 @@ the ladder of a material:
   the reference at :data:`TABLE_SHAPES`, read with either lookup (one bake per shape);
 * ``neural-W1xW2`` -- neural fits (:func:`brdf.tabulate.neural.fit.fit`, Sztrajman et al. 2021) of
   the sizes in :data:`NEURAL_SIZES` (:data:`NEURAL_EPOCHS` epochs on the default fit's training
-  pairs), written as ONNX and run as the ``neural`` model;
-* ``adaptive-E`` -- adaptive tables for an error target (``brdf.tabulate.tables.adaptive``), where
-  that module is present;
+  pairs, each capped at :data:`NEURAL_TIME_BUDGET_S` of training), written as ONNX and run as the
+  ``neural`` model;
+* ``adaptive-E`` -- adaptive tables for the targets :data:`ADAPTIVE_TARGETS`
+  (``brdf.tabulate.tables.adaptive``; the finer searched to :data:`ADAPTIVE_MAX_BINS` bins per
+  axis); a target the search cannot reach makes the rung skipped, with the search's message;
 * ``analytic-MODEL`` -- analytic models fitted to a measured material (Ngan, Durand & Matusik
   2005, "Experimental Analysis of BRDF Models"; ``brdf.tabulate.fit_analytic``), where present.
 
@@ -642,7 +644,8 @@ def run_ladder(source, rungs=None, pairs: int = metrics.DEFAULT_PAIRS, seed: int
             res.measure_s = time.perf_counter() - t0
             seconds["measure"] += res.measure_s
             say(f"{mat.id}: [{k + 1}/{len(rungs)}] {rung.name}: E {100 * res.error:.4g} %, "
-                f"{res.eval_rate / 1e6:.3g} M evals/s (built in {res.build_s:.1f} s, measured in {res.measure_s:.1f} s)")
+                f"{res.eval_rate / 1e6:.3g} M evals/s (built in {res.build_s:.1f} s, "
+                f"measured in {res.measure_s:.1f} s)")
             if render is not None:
                 t0 = time.perf_counter()
                 images[rung.name] = render.lit_sphere(brdf, size=image_size)
