@@ -170,7 +170,11 @@ def test_pareto_front_matches_brute_force(seed):
         assert best is None
 
 
-def test_catalog_and_measured_sources_resolve():
+def test_catalog_and_measured_sources_resolve(monkeypatch):
+    from brdf.service.cli import catalog_resolver
+    from brdf.tabulate import cli
+
+    monkeypatch.setattr(cli, "_resolvers", [catalog_resolver])  # as the brdf command registers it
     sources = dict(ladder.resolve_sources(["merl-chrome", "copper-cook-torrance", "chrome"]))
     chrome = ladder.material(sources["merl-chrome"], "merl-chrome")
     assert chrome.measured and chrome.reference_spec == {"model": "nbrdf", "material": "chrome"}

@@ -20,7 +20,11 @@ import time
 
 from brdf import models
 from brdf.tabulate.fit_analytic import ERROR_PAIRS, MODELS, fit_analytic
+from brdf.service.cli import catalog_resolver
+from brdf.tabulate import cli
 from brdf.tabulate.ladder import resolve_sources
+
+cli.register_resolver(catalog_resolver)  # catalog ids as SOURCE, as the `brdf` command takes them
 
 MERL = ("alum-bronze", "black-obsidian", "blue-acrylic", "chrome", "gold-metallic-paint", "green-latex",
         "nickel", "pearl-paint", "pink-felt", "red-fabric", "two-layer-gold", "white-diffuse-bball")

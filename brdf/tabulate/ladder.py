@@ -993,50 +993,17 @@ def write_outputs(results: list[LadderResult], out_dir, md_name: str = "tradeoff
 
 
 # -- the command ----------------------------------------------------------------------------
-def _catalog_spec(material_id: str):
-    """The spec of ``material_id`` in the service's built-in catalog, read as package data
-    (its JSON file; no service code is imported), or None."""
-    import importlib.util
-
-    try:
-        spec = importlib.util.find_spec("brdf.service")
-    except (ImportError, ValueError):
-        return None
-    if spec is None or not spec.submodule_search_locations:
-        return None
-    for folder in spec.submodule_search_locations:
-        path = os.path.join(folder, "data", "catalog.json")
-        try:
-            with open(path, encoding="utf-8") as f:
-                data = json.load(f)
-        except (OSError, json.JSONDecodeError):
-            continue
-        entries = data.get("materials", []) if isinstance(data, dict) else data
-        for e in entries:
-            if isinstance(e, dict) and e.get("id") == material_id and isinstance(e.get("spec"), dict):
-                return e["spec"]
-    return None
-
-
 def resolve_sources(sources) -> list[tuple[str, object]]:
     """(id, spec or table path) of each SOURCE: a material ``.json`` (one or a list), a table
-    file, a material id of the registered resolvers (:func:`brdf.tabulate.cli.resolve_id`, as
-    ``brdf bake`` and ``brdf fit`` read it: ``chrome`` is the shipped fit of MERL's chrome) or,
-    failing those, of the service's built-in catalog (``copper-cook-torrance``,
-    ``merl-chrome``, ...). ``ValueError`` for a bad one."""
+    file, or a material id of the registered resolvers (:func:`brdf.tabulate.cli.resolve_id`,
+    as ``brdf bake`` and ``brdf fit`` read it: ``chrome`` is the shipped fit of MERL's chrome;
+    the ``brdf`` command registers the service's catalog, so ``copper-cook-torrance`` and
+    ``merl-chrome`` work there). ``ValueError`` for a bad one."""
     from . import cli
 
     out = []
     for source in sources:
-        try:
-            jobs = cli.expand_source(source)
-        except ValueError:
-            spec = None if os.path.splitext(source)[1].lower() in (".json", ".binary", ".exr") \
-                else _catalog_spec(source)
-            if spec is None:
-                raise
-            out.append((source, spec))
-            continue
+        jobs = cli.expand_source(source)
         out += [(job.id, job.path if job.path is not None else job.spec) for job in jobs]
     ids = [i for i, _ in out]
     dup = next((i for i in ids if ids.count(i) > 1), None)
