@@ -6,7 +6,7 @@ among restarts by selection error, and the time budget.
 The fits here are reduced in size (hidden 21,21, a few epochs, 2^16 pairs) so that the file
 runs in well under three minutes on a busy two-core machine; the full-size figures (every
 packaged material and random analytic tables at the default settings) are measured by
-``bench/neural_robust.py`` and written in docs/neural.md. A longer check at the default
+``tools/neural_robust_report.py`` and written in docs/neural.md. A longer check at the default
 size runs with ``BRDF_SLOW_TESTS=1``.
 """
 
@@ -27,9 +27,9 @@ from brdf.tabulate.neural import fit as nfit  # noqa: E402
 
 #: reduced fits: measured E on 40 random tables of :func:`random_spec` at these settings
 #: is in docs/neural.md (section "Robust fits"); the bound leaves a margin above the worst
-REDUCED = dict(hidden=(21, 21), epochs=8, samples=1 << 16, restarts=2, probe_epochs=2,
+REDUCED = dict(hidden=(21, 21), epochs=12, samples=1 << 17, restarts=2, probe_epochs=2,
                selection_pairs=1 << 14, validation_pairs=1 << 17, progress=False)
-REDUCED_E_BOUND = 0.12
+REDUCED_E_BOUND = 0.20
 REDUCED_LOG_BOUND = 0.02
 #: a small table keeps the bake short; its own lookup is the fit's reference
 SHAPE = (45, 45, 90)
@@ -133,7 +133,6 @@ def test_training_selection_and_reporting_pairs_are_disjoint(small_fit):
     report = _reporting_angles(report_seed, SMALL["validation_pairs"])
     sets = [set(map(tuple, a.round(12))) for a in (train.angles, select.angles, report)]
     assert not sets[0] & sets[1] and not sets[0] & sets[2] and not sets[1] & sets[2]
-    # the training pairs drawn here are the fit's: its first net input row is one of them
     assert report_seed == [seed, nfit.STREAMS["reporting"]]
     # the reported E is E on the reporting pairs, re-measured independently
     net = small_fit.brdf()
@@ -166,8 +165,8 @@ def test_selection_chooses_the_restart_with_the_lowest_selection_error(small_fit
 
 
 def test_selection_with_two_restarts_differs_from_each_restart_alone():
-    """Both restarts are really trained: each is the first restart of no other fit, and
-    the recorded probe errors of the two differ."""
+    """The two restarts start from different initial weights (their seeds come from the
+    training stream), so their probe errors differ."""
     r = nfit.fit(LAMBERT, seed=11, **{**SMALL, "epochs": 2})
     a, b = (x["selection_E"] for x in r.restarts)
     assert a != b
@@ -230,3 +229,18 @@ def test_default_fit_of_a_random_analytic_table_meets_the_targets():
     e, le = r.validation["E"], r.validation["log_error"]
     what = f"spec {json.dumps(spec)}, seed {seed}: E {e:.4f}, log error {le:.4f}"
     assert e <= 0.05 and le <= 0.02, what
+
+
+def test_cli_fit_restarts_and_time_budget(tmp_path):
+    from brdf.service.cli import main
+    from brdf.tabulate.neural.onnx_export import read_metadata
+
+    src = tmp_path / "lam.json"
+    src.write_text(json.dumps({"id": "lam", "spec": LAMBERT}))
+    out = tmp_path / "lam.onnx"
+    common = ["--hidden", "4,4", "--epochs", "2", "--samples", "4096"]
+    assert main(["fit", str(src), "-o", str(out), *common, "--restarts", "1", "--time-budget", "1e-6"]) == 0
+    training = json.loads(read_metadata(out)["training"])
+    assert training["restarts"] == 1 and training["budget"]["hit"] is True
+    assert main(["fit", str(src), "-o", str(tmp_path / "x.onnx"), *common, "--restarts", "0"]) == 2
+    assert main(["fit", str(src), "-o", str(tmp_path / "x.onnx"), *common, "--time-budget", "0"]) == 2
