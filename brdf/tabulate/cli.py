@@ -309,9 +309,11 @@ def run_fit(args) -> int:
             raise ValueError
     except ValueError:
         raise UsageError(f"--hidden: expected positive layer widths like 21,21, got {args.hidden!r}") from None
-    for name in ("epochs", "samples"):
+    for name in ("epochs", "samples", "restarts"):
         if getattr(args, name) < 1:
             raise UsageError(f"--{name}: expected a positive number, got {getattr(args, name)}")
+    if args.time_budget is not None and not args.time_budget > 0:
+        raise UsageError(f"--time-budget: expected a positive number of seconds, got {args.time_budget}")
     if not args.out.lower().endswith(".onnx"):
         raise UsageError(f"-o/--out: expected a .onnx file name, got {args.out!r}")
     try:
@@ -320,7 +322,8 @@ def run_fit(args) -> int:
             raise ValueError(f"{args.source}: holds {len(jobs)} materials; fit takes exactly one")
         job = jobs[0]
         source = job.path if job.path is not None else models.from_spec(job.spec)
-        result = fit(source, hidden=hidden, epochs=args.epochs, samples=args.samples, seed=args.seed)
+        result = fit(source, hidden=hidden, epochs=args.epochs, samples=args.samples, seed=args.seed,
+                     restarts=args.restarts, time_budget_s=args.time_budget)
     except ValueError as e:
         raise UsageError(str(e)) from None
     try:
@@ -403,7 +406,7 @@ def add_commands(sub: argparse._SubParsersAction, resolver: Resolver | None = No
     info = sub.add_parser("info", help="describe a table file or an .onnx fit")
     info.add_argument("file", metavar="FILE")
     info.set_defaults(func=run_info)
-    from .neural.fit import EPOCHS, SAMPLES
+    from .neural.fit import EPOCHS, RESTARTS, SAMPLES
 
     fit = sub.add_parser("fit", help="train a compact neural fit of a source, written as ONNX")
     fit.add_argument("source", metavar="SOURCE", help=".json material, .binary/.exr table, or material id")
@@ -412,6 +415,10 @@ def add_commands(sub: argparse._SubParsersAction, resolver: Resolver | None = No
     fit.add_argument("--epochs", type=int, default=EPOCHS, metavar="N")
     fit.add_argument("--samples", type=int, default=SAMPLES, metavar="N", help="training pairs")
     fit.add_argument("--seed", type=int, default=0, metavar="S")
+    fit.add_argument("--restarts", type=int, default=RESTARTS, metavar="N",
+                     help="initial weights tried, the best by selection error continues")
+    fit.add_argument("--time-budget", type=float, default=None, metavar="SECONDS",
+                     help="cap on training time; the best weights so far are kept (recorded)")
     fit.set_defaults(func=run_fit)
     from .render import add_command as add_render_command
 
