@@ -25,7 +25,7 @@ from brdf.models.halfdiff import fold_phi_d, from_halfdiff, to_halfdiff  # noqa:
 from brdf.tabulate import metrics  # noqa: E402
 from brdf.tabulate.neural import fit as nfit  # noqa: E402
 
-#: reduced fits: measured E on 40 random tables of :func:`random_spec` at these settings
+#: reduced fits: E measured on 24 random tables of :func:`random_spec` at these settings
 #: is in docs/neural.md (section "Robust fits"); the bound leaves a margin above the worst
 REDUCED = dict(hidden=(21, 21), epochs=12, samples=1 << 17, restarts=2, probe_epochs=2,
                selection_pairs=1 << 14, validation_pairs=1 << 17, progress=False)
