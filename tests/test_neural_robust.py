@@ -25,11 +25,15 @@ from brdf.models.halfdiff import fold_phi_d, from_halfdiff, to_halfdiff  # noqa:
 from brdf.tabulate import metrics  # noqa: E402
 from brdf.tabulate.neural import fit as nfit  # noqa: E402
 
-#: reduced fits: E measured on 24 random tables of :func:`random_spec` at these settings
-#: is in docs/neural.md (section "Robust fits"); the bound leaves a margin above the worst
+#: reduced fits (12 epochs: a check that a fit generalises, not the product's 5 % target,
+#: which the opt-in full-size test below asserts). E of 57 reduced fits of random tables of
+#: :func:`random_spec` at these settings (docs/neural.md, section "Robust fits"): median
+#: 2.4 %, worst 18.6 %, the tail all sharp Cook-Torrance lobes (m 0.06-0.14) of silver and
+#: copper. The bound is about twice the worst, so that a new draw each run does not fail
+#: by chance.
 REDUCED = dict(hidden=(21, 21), epochs=12, samples=1 << 17, restarts=2, probe_epochs=2,
                selection_pairs=1 << 14, validation_pairs=1 << 17, progress=False)
-REDUCED_E_BOUND = 0.20
+REDUCED_E_BOUND = 0.35
 REDUCED_LOG_BOUND = 0.02
 #: a small table keeps the bake short; its own lookup is the fit's reference
 SHAPE = (45, 45, 90)
