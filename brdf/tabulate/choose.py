@@ -98,6 +98,7 @@ from brdf import models
 from brdf.models.registry import parse_spec
 
 from . import metrics
+from .memory import held_bytes
 
 #: bump when a change would make stored choices wrong (ordering, candidates, confidence)
 CHOOSER_VERSION = 2
@@ -309,29 +310,6 @@ def table_lookup_bytes(shape, channels: int, interpolation: str) -> int:
     """Bytes a baked table's lookup holds (see the module's cost model)."""
     bins = int(np.prod(shape))
     return bins * channels * 8 + (bins * (channels + 1) * 4 if interpolation == "linear" else 0)
-
-
-def held_bytes(obj, _seen=None, _depth=0) -> int:
-    """Bytes of the numpy arrays reachable from ``obj`` (attributes, containers)."""
-    seen = set() if _seen is None else _seen
-    if id(obj) in seen or _depth > 6:
-        return 0
-    seen.add(id(obj))
-    if isinstance(obj, np.ndarray):
-        base = obj if obj.base is None else obj.base
-        if obj is not base and id(base) in seen:
-            return 0
-        return int(obj.nbytes)
-    if isinstance(obj, (bytes, bytearray)):
-        return len(obj)
-    if isinstance(obj, dict):
-        return sum(held_bytes(v, seen, _depth + 1) for v in list(obj.values()))
-    if isinstance(obj, (list, tuple, set)):
-        return sum(held_bytes(v, seen, _depth + 1) for v in list(obj))
-    attrs = getattr(obj, "__dict__", None)
-    if attrs is not None and not isinstance(obj, type):
-        return sum(held_bytes(v, seen, _depth + 1) for v in list(attrs.values()))
-    return 0
 
 
 def _candidates(request: dict, channels: int) -> list[dict]:

@@ -24,33 +24,9 @@ import threading
 from collections import OrderedDict
 from typing import Callable
 
-import numpy as np
+from brdf.tabulate.memory import held_bytes as estimate_nbytes
 
 from .entries import Entry
-
-
-def estimate_nbytes(obj, _seen=None, _depth=0) -> int:
-    """Bytes held in numpy arrays reachable from ``obj`` (attributes, containers)."""
-    seen = set() if _seen is None else _seen
-    if id(obj) in seen or _depth > 6:
-        return 0
-    seen.add(id(obj))
-    if isinstance(obj, np.ndarray):
-        base = obj if obj.base is None else obj.base
-        if obj is not base and id(base) in seen:
-            return 0
-        return obj.nbytes
-    if isinstance(obj, (bytes, bytearray)):
-        return len(obj)
-    # list(...) copies at once: another thread may be adding a lazily built structure
-    if isinstance(obj, dict):
-        return sum(estimate_nbytes(v, seen, _depth + 1) for v in list(obj.values()))
-    if isinstance(obj, (list, tuple, set)):
-        return sum(estimate_nbytes(v, seen, _depth + 1) for v in list(obj))
-    attrs = getattr(obj, "__dict__", None)
-    if attrs is not None and not isinstance(obj, type):
-        return sum(estimate_nbytes(v, seen, _depth + 1) for v in list(attrs.values()))
-    return 0
 
 
 def brdf_nbytes(brdf) -> int:
