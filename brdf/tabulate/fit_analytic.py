@@ -49,7 +49,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 import time
 from dataclasses import dataclass, field
 
@@ -59,6 +58,7 @@ from brdf import models
 from brdf.models import warps
 
 from . import metrics
+from .files import write_text_atomically
 
 MODELS = ("microfacet", "cook-torrance", "blinn-torrance-sparrow", "ward", "ashikhmin-shirley")
 MAX_LOBES = 4
@@ -385,22 +385,7 @@ class AnalyticFit:
 
     def save(self, path) -> None:
         """Write :meth:`document` as JSON, atomically (a temporary file renamed into place)."""
-        path = os.fspath(path)
-        folder = os.path.dirname(os.path.abspath(path))
-        fd, tmp = tempfile.mkstemp(prefix=".fit-", suffix=".json.tmp", dir=folder)
-        try:
-            with os.fdopen(fd, "w", encoding="utf-8") as f:
-                json.dump(self.document(), f, indent=2)
-                f.write("\n")
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            try:
-                os.unlink(tmp)
-            except OSError:
-                pass
-            raise
+        write_text_atomically(path, json.dumps(self.document(), indent=2) + "\n", mode=0o644)
 
 
 def _wavelengths(brdf):

@@ -75,7 +75,6 @@ could not be built), 0 when clean, 2 on bad input with a one-line message.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import functools
 import json
 import os
@@ -87,6 +86,8 @@ import warnings
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
+
+from .files import write_text_atomically
 
 #: random pairs (reciprocity, float32 rows) and samples per viewing direction
 PAIRS = 1 << 15
@@ -791,20 +792,8 @@ def _sources_to_specs(sources: list[str]) -> tuple[list[str], list[dict]]:
 
 
 def write_atomically(path: str, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file in its folder, renamed into place."""
-    folder = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(path)}.", suffix=".tmp", dir=folder)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o644)  # mkstemp's file is private; a report is not
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.remove(tmp)
-        raise
+    """Write the report ``text`` to ``path`` atomically, readable by all (a report)."""
+    write_text_atomically(path, text, mode=0o644)
 
 
 def run_command(args) -> int:
