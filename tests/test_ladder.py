@@ -57,17 +57,17 @@ def test_select_rungs_by_name_and_kind():
 
 
 def test_lambert_tables_have_no_error():
-    """A constant f is held exactly by every bin: away from the horizon both lookups give
-    albedo / pi to float rounding, and E (the whole hemisphere) is 0 but for the few grazing
-    pairs whose neighbouring bin centres lie below the horizon (the linear lookup's only
-    loss, a few 1e-5 at 16x16x32)."""
+    """A constant f is held exactly by every bin, below-horizon bins included (a bake
+    fills them with the nearest value above the horizon): E is 0 with the nearest bin,
+    and 0 to float32 rounding (the linear lookup's packed array) with the linear one."""
     shapes = ((16, 16, 32), (32, 32, 64))
     rungs = [ladder.default_rungs(LAMBERT)[0]] + _tables(LAMBERT, shapes, ("nearest", "linear"))
     result = ladder.run_ladder(LAMBERT, rungs, **SMALL)
     errors = {r.name: r.error for r in result.rungs}
     assert errors["exact"] == 0.0
     for s in shapes:
-        assert errors["table-{}x{}x{}-linear".format(*s)] < 1e-4
+        assert errors["table-{}x{}x{}-nearest".format(*s)] == 0.0
+        assert errors["table-{}x{}x{}-linear".format(*s)] < 2.0 ** -23
     wi, wo = metrics.random_pairs(1 << 14, seed=3)
     interior = (wi[:, 2] > 0.3) & (wo[:, 2] > 0.3)
     exact = 0.8 / math.pi

@@ -48,7 +48,9 @@ def _below(th, td, pd):
 def ref_linear(values, mapping, wi, wo, weighting="cos"):
     """Slow multilinear reference: bin centres at (i + 1/2)/n, periodic phi_d, clamped
     theta, each neighbour weighted by its centre's cos theta_i cos theta_o ("cos"),
-    invalid (negative or below-horizon) neighbours dropped and weights renormalised."""
+    invalid (negative or below-horizon) neighbours dropped and weights renormalised; where
+    no neighbour is valid, the plain multilinear blend of the measured ones below the
+    horizon (the documented fallback)."""
     nh, nd, npd, nc = values.shape
     th, td, pd = _angles(wi, wo)
     if pd < 0:
@@ -73,17 +75,26 @@ def ref_linear(values, mapping, wi, wo, weighting="cos"):
 
     out = np.zeros(nc)
     for c in range(nc):
-        acc = wsum = 0.0
+        acc = wsum = below_acc = below_sum = 0.0
         for i, a in axis(uh, nh, False):
             for j, b in axis(ud, nd, False):
                 for k, g in axis(up, npd, True):
                     ci, co = _centre_dirs(*centre(i, j, k))
                     w = a * b * g * (ci[2] * co[2] if weighting == "cos" else 1.0)
                     v = values[i, j, k, c]
-                    if w > 0 and v >= 0 and not _below(*centre(i, j, k)):
-                        acc += w * v
-                        wsum += w
-        out[c] = acc / wsum if wsum > 0 else 0.0
+                    if v < 0:
+                        continue
+                    if not _below(*centre(i, j, k)):
+                        if w > 0:
+                            acc += w * v
+                            wsum += w
+                    elif a * b * g > 0:
+                        below_acc += a * b * g * v
+                        below_sum += a * b * g
+        if wsum > 0:
+            out[c] = acc / wsum
+        else:
+            out[c] = below_acc / below_sum if below_sum > 0 else 0.0
     return out
 
 
@@ -213,12 +224,20 @@ def test_baked_values_equal_the_source_at_bin_centres(spec):
     table = tabulate.bake(spec, shape=shape, error_pairs=0)
     rng = np.random.default_rng(4)
     below = above = 0
+
+    def centre(i, j, k):
+        return ((i + 0.5) / 12) ** 2 * math.pi / 2, (j + 0.5) / 10 * math.pi / 2, (k + 0.5) / 16 * math.pi
+
     for _ in range(300):
         i, j, k = rng.integers(12), rng.integers(10), rng.integers(16)
-        th, td, pd = ((i + 0.5) / 12) ** 2 * math.pi / 2, (j + 0.5) / 10 * math.pi / 2, (k + 0.5) / 16 * math.pi
+        th, td, pd = centre(i, j, k)
         if _below(th, td, pd):
-            assert np.all(table.values[i, j, k] == 0.0)
-            below += 1
+            # the source has no value there: the bin holds that of the nearest bin above
+            # the horizon with the same theta_h and phi_d and a smaller theta_d
+            lower = [jj for jj in range(j) if not _below(*centre(i, jj, k))]
+            if lower:
+                assert np.array_equal(table.values[i, j, k], table.values[i, lower[-1], k])
+                below += 1
             continue
         wi, wo = _centre_dirs(th, td, pd)
         # float64 on both sides (the NBRDF net too): they differ only by the centre's angles
@@ -266,15 +285,36 @@ def test_broadcast_single_direction():
     assert np.array_equal(table.eval(wo, w1), table.eval(wo, np.tile(w1, (7, 1))))
 
 
-def test_lambert_table_is_exact_away_from_the_horizon():
-    table = tabulate.bake({"model": "lambert", "albedo": 0.5}, shape=(8, 8, 16), error_pairs=0)
+@pytest.mark.parametrize("mapping", ["sqrt", "linear"])
+@pytest.mark.parametrize("shape", [(8, 8, 16), (16, 16, 32), (5, 3, 4)])
+def test_lambert_table_is_exact_up_to_the_horizon(mapping, shape):
+    """Every pair above the horizon, grazing ones whose neighbouring bin centres all lie
+    below it included, gets the constant: exactly from the nearest bin, to float32
+    rounding from the linear lookup (its packed array is float32)."""
+    table = tabulate.bake({"model": "lambert", "albedo": 0.5}, shape=shape, theta_h=mapping,
+                          error_pairs=0)
     rng = np.random.default_rng(3)
-    wi, wo = _hemi(rng, 2000), _hemi(rng, 2000)
-    f = table.eval(wi, wo)
-    # every query with a valid neighbour gets exactly the constant (zeros below the horizon ignored)
-    ok = f[:, 0] > 0
-    assert ok.mean() > 0.99
-    assert np.allclose(f[ok], 0.5 / np.pi, rtol=1e-6)
+    wi, wo = _hemi(rng, 20000), _hemi(rng, 20000)
+    wi[:5000, 2] = rng.random(5000) * 1e-3  # grazing
+    wi[:5000] /= np.linalg.norm(wi[:5000], axis=1)[:, None]
+    assert np.allclose(table.eval(wi, wo), 0.5 / np.pi, rtol=2.0 ** -23, atol=0)
+    table.interpolation = "nearest"
+    assert np.all(table.eval(wi, wo) == 0.5 / np.pi)
+
+
+@pytest.mark.parametrize("lookup", ["nearest", "linear"])
+def test_a_positive_model_is_positive_in_its_table_up_to_the_horizon(lookup):
+    """No pair above the horizon reads 0 from a table of a model that is positive there
+    (before below-horizon bins were filled, about 1 pair in 30 at 16 x 16 x 32 did with
+    the nearest bin)."""
+    spec = {"model": "microfacet", "distribution": "ggx", "alpha": 0.5, "ior": "Cu"}
+    rng = np.random.default_rng(8)
+    wi, wo = _hemi(rng, 50000), _hemi(rng, 50000)
+    assert np.all(models.from_spec(spec).eval(wi, wo) > 0)
+    for shape in ((16, 16, 32), (45, 45, 90)):
+        table = models.from_spec({"model": "table", "source": spec, "shape": list(shape),
+                                  "interpolation": lookup})
+        assert np.all(table.eval(wi, wo) > 0), shape
 
 
 def test_table_spec_bakes_and_caches():
@@ -352,8 +392,12 @@ def test_resample_table_to_another_grid():
     src = HalfAngleTable(values)
     out = tabulate.bake(src, shape=(20, 20, 40), theta_h="linear", error_pairs=0)
     assert out.shape == (20, 20, 40) and out.theta_h == "linear"
-    # theta_d beyond the measured range: not measured, or 0 where the centre is below the horizon
-    assert np.all(out.values[:, 19, :, :] <= 0) and np.any(out.values[:, 19, :, :] < 0)
+    # theta_d beyond the measured range: not measured above the horizon; below it the
+    # value of the nearest measured bin
+    last = out.values[:, 19, :, :]
+    above = tabulate.tables.table.above_horizon((20, 20, 40), "linear")[:, 19, :]
+    assert np.all(last[above] == -1.0) and above.any()
+    assert np.all(last[~above] >= 0) and (~above).any()
     assert np.all(out.values[:, :10, :, :] >= 0)
     same = tabulate.bake(src, shape=(30, 30, 60), error_pairs=0)
     assert np.array_equal(same.values, src.values)

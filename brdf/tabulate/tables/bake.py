@@ -2,10 +2,12 @@
 
 Each bin holds the source's f at the bin centre (see :mod:`brdf.tabulate.tables.table`), with
 phi_h = 0 (the table is isotropic). Where the centre's wi or wo lies below the horizon
-the bin holds 0 (the base class's eval gives 0 there); the linear lookup ignores those
-bins. A table source with the same grid is copied (its not-measured markers kept); on
-another grid it is resampled with its own linear lookup, and bins with no measured
-neighbour stay not measured (-1).
+the source has no value (f = 0 there); such a bin holds the value of the nearest bin
+above the horizon instead (:func:`fill_below_horizon`), which the nearest lookup returns
+for pairs above the horizon that fall in it and the linear lookup uses only where no
+neighbour above the horizon exists. A table source with the same grid is copied (its
+not-measured markers kept); on another grid it is resampled with its own linear lookup,
+and bins with no measured neighbour stay not measured (-1).
 
 After baking, the error E of the linear table against the source (tabulate.metrics) is
 measured on ``error_pairs`` random direction pairs and kept in ``table.error``.
@@ -46,19 +48,68 @@ def describe_source(brdf: BRDF) -> dict:
     return {"model": type(brdf).__name__}
 
 
+#: the passes of :func:`fill_below_horizon`: (axis, from the high end), theta_d towards the
+#: pole first (the bin with the same half vector and a smaller difference angle)
+_FILL_PASSES = ((1, False), (0, False), (1, True), (0, True), (2, False), (2, True))
+
+
+def _propagate(v, have, target, axis, reverse):
+    """Give every ``target`` bin without a value (``~have``) the value of the last bin with
+    one before it along ``axis`` (after it with ``reverse``); in place, returns the new
+    ``have``."""
+    sl = [slice(None)] * v.ndim
+    sl[axis] = slice(None, None, -1) if reverse else slice(None)
+    sl = tuple(sl)
+    fv, fh = v[sl], have[sl]  # views
+    shape = [1] * v.ndim
+    shape[axis] = v.shape[axis]
+    idx = np.arange(v.shape[axis]).reshape(shape)
+    last = np.maximum.accumulate(np.where(fh, idx, -1), axis=axis)
+    take = target[sl] & ~fh & (last >= 0)
+    fv[take] = np.take_along_axis(fv, np.maximum(last, 0), axis=axis)[take]
+    return have | take[sl]
+
+
+def fill_below_horizon(values: np.ndarray, theta_h: str) -> np.ndarray:
+    """``values`` (nh, nd, np, C) with each bin whose centre lies below the horizon given
+    the value of the nearest measured bin above it, in place; returns ``values``.
+
+    Nearest along the grid's lines: first the largest smaller theta_d of the same theta_h
+    and phi_d, then along theta_h, then the other way and along phi_d, repeated until every
+    bin that any measured bin reaches has a value. Bins not measured (negative) above the
+    horizon stay so; a channel with no measured bin keeps its zeros."""
+    above = above_horizon(values.shape[:3], theta_h)
+    for c in range(values.shape[3]):
+        v = values[..., c]
+        have = above & (v >= 0)
+        if not have.any():
+            continue
+        target = ~above
+        v[target] = 0.0
+        while True:
+            before = int(have.sum())
+            for axis, reverse in _FILL_PASSES:
+                have = _propagate(v, have, target, axis, reverse)
+            if int(have.sum()) == before or have[target].all():
+                break
+    return values
+
+
 def centre_values(brdf: BRDF, shape, theta_h: str) -> np.ndarray:
-    """f of ``brdf`` at every bin centre, (nh, nd, np, C); 0 below the horizon."""
+    """f of ``brdf`` at every bin centre, (nh, nd, np, C); below the horizon, where the
+    source has no value, that of the nearest bin above it (:func:`fill_below_horizon`)."""
     shape = check_shape(shape)
     wi, wo = centre_directions(shape, theta_h)
     out = np.empty((wi.shape[0], brdf.channels))
     for start in range(0, wi.shape[0], _CHUNK):
         sl = slice(start, start + _CHUNK)
         out[sl] = brdf.eval(wi[sl], wo[sl])
-    return out.reshape(shape + (brdf.channels,))
+    return fill_below_horizon(out.reshape(shape + (brdf.channels,)), theta_h)
 
 
 def resample(table: HalfAngleTable, shape, theta_h: str) -> np.ndarray:
-    """``table``'s values on another grid (linear lookup); -1 where nothing is measured."""
+    """``table``'s values on another grid (linear lookup); -1 where nothing is measured,
+    below the horizon the nearest value above it (:func:`fill_below_horizon`)."""
     shape = check_shape(shape)
     if shape == table.shape and theta_h == table.theta_h:
         return np.array(table.values)
@@ -66,9 +117,7 @@ def resample(table: HalfAngleTable, shape, theta_h: str) -> np.ndarray:
     TH, TD, PD = np.meshgrid(th, td, pd, indexing="ij")
     v = kernels.interp_angles(TH.ravel(), TD.ravel(), PD.ravel(), table.interpolation_values(),
                               table.theta_h == "sqrt", table.channels)
-    v = v.reshape(shape + (table.channels,))
-    v[~above_horizon(shape, theta_h)] = 0.0
-    return v
+    return fill_below_horizon(v.reshape(shape + (table.channels,)), theta_h)
 
 
 def _wavelengths(brdf: BRDF):

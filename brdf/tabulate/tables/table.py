@@ -35,15 +35,20 @@ weight w_i times the bin weight c_i = cos theta_i cos theta_o of its centre, and
     f = sum_i w_i c_i f_i / sum_i w_i c_i
 
 over the *valid* neighbours only: a neighbour that is not measured (negative value) or
-whose centre lies below the horizon is left out and the weights renormalised (0 if none
-is valid). This reproduces every bin value at its centre and every constant exactly,
-and stays within the neighbours' range. The cosine weights make the lookup
+whose centre lies below the horizon is left out and the weights renormalised. Where no
+neighbour is valid (a grazing pair whose neighbouring centres all lie below the horizon),
+the measured below-horizon neighbours answer instead: they carry the bin weight
+``FALLBACK_WEIGHT`` (2^-60) rather than 0, which changes nothing where a valid neighbour
+exists, and a bake fills them with the nearest valid value
+(:func:`brdf.tabulate.tables.bake.fill_below_horizon`); 0 if nothing is measured near.
+This reproduces every bin value at its centre and every constant exactly, and stays
+within the neighbours' range. The cosine weights make the lookup
 interpolate the projected BRDF f cos theta_i cos theta_o (smooth up to the horizon)
 rather than f itself (which grows like 1 / (cos theta_i cos theta_o) for many
 microfacet models near grazing): for Cook-Torrance copper at m = 0.2 this halves the
 error E (see docs/table-format.md); ``weighting="none"`` gives plain multilinear.
-Interpolating with MERL's -1 markers, or with the zeros a bake writes below the
-horizon, would cost several percent of error near grazing angles.
+Interpolating with MERL's -1 markers, or with the values below the horizon at full
+weight, would cost several percent of error near grazing angles.
 
 Known limits
 ------------
@@ -161,6 +166,10 @@ def above_horizon(shape, theta_h: str = "sqrt") -> np.ndarray:
 
 WEIGHTINGS = ("cos", "none")
 
+#: bin weight of a measured bin whose centre lies below the horizon: it counts only where
+#: no neighbour above the horizon does (see the module notes)
+FALLBACK_WEIGHT = 2.0 ** -60
+
 
 @_grid_cached
 def _corner_weights(shape, theta_h, weighting):
@@ -245,17 +254,18 @@ class HalfAngleTable(BRDF):
     def interpolation_values(self) -> np.ndarray:
         """The packed array the linear lookup reads, float32 (nh, nd, np, C + 1) or
         (..., 2C): c f in the first C channels, then the bin weight c (cos theta_i
-        cos theta_o of the centre, or 1; 0 where the bin is not measured or its centre
-        lies below the horizon) -- once when every channel is measured in the same bins,
-        else once per channel."""
+        cos theta_o of the centre, or 1; ``FALLBACK_WEIGHT`` where the centre lies below
+        the horizon; 0 where the bin is not measured) -- once when every channel is
+        measured in the same bins, else once per channel."""
         if self._lin is None:
             c = self.corner_weights()
-            ok = self.measured & above_horizon(self.shape, self.theta_h)[..., None]
-            shared = bool(np.all(ok == ok[..., :1]))
-            w = np.where(ok, c[..., None], 0.0)
+            measured = self.measured
+            above = above_horizon(self.shape, self.theta_h)[..., None]
+            w = np.where(measured, np.where(above, c[..., None], FALLBACK_WEIGHT), 0.0)
+            shared = bool(np.all(w == w[..., :1]))
             n = self.channels + (1 if shared else self.channels)
             packed = np.empty(self.values.shape[:3] + (n,), dtype=np.float32)
-            packed[..., :self.channels] = np.where(ok, self.values, 0.0) * w
+            packed[..., :self.channels] = np.where(measured, self.values, 0.0) * w
             packed[..., self.channels:] = w[..., :1] if shared else w
             self._lin = packed
         return self._lin
