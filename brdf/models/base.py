@@ -52,6 +52,12 @@ class BRDF:
     spec: dict | None = None
     #: whether the model conserves energy (directional albedo <= 1 for every wo)
     energy_conserving: bool = True
+    #: whether f depends on wi and wo only through their relative position: invariant under
+    #: a common rotation of both about the normal (f independent of phi_h). True here, as
+    #: for most models; a model whose f depends on the azimuth of the half vector (brushed
+    #: metal, anisotropic roughness) says False. Half-angle tables of three dimensions
+    #: hold only isotropic sources (:mod:`brdf.tabulate.tables.bake`).
+    isotropic: bool = True
 
     # -- public interface -------------------------------------------------------------
     def eval(self, wi, wo) -> np.ndarray:

@@ -72,3 +72,8 @@ class AshikhminShirley(EmpiricalModel):
         self.kernel = empirical.model(
             empirical.ASHIKHMIN_SHIRLEY, (self.nu, self.nv, norm_s, w_d, float(np.mean(self.rs)), norm_h),
             [self.rs, 1.0 - self.rs, (28.0 / (23.0 * np.pi)) * self.rd * (1.0 - self.rs)])
+
+    @property
+    def isotropic(self) -> bool:
+        """nu == nv: the exponent nu (h.u)^2 + nv (h.v)^2 is then nu (1 - (n.h)^2)."""
+        return self.nu == self.nv

@@ -88,6 +88,12 @@ class Microfacet(KernelBRDF):
         self.channels = self.fresnel.channels
         self._args = (*self.distribution.args, *self.fresnel.kernel_data())
 
+    @property
+    def isotropic(self) -> bool:
+        """alpha_u == alpha_v: D and G1 then depend on the half vector's and the directions'
+        elevations only."""
+        return self.ax == self.ay
+
     def _rows(self, wi, wo, f, p, want_f, want_p, par):
         kern.smith_rows(wi, wo, *self._args, f, p, want_f, want_p, par)
 

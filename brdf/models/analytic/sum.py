@@ -90,6 +90,11 @@ class Sum(BRDF):
         self._cum = np.cumsum(self.probabilities)
         self._cum[-1] = 1.0
 
+    @property
+    def isotropic(self) -> bool:
+        """Every term that contributes (a scale not all zero) is isotropic."""
+        return all(t.isotropic for t, s in zip(self.terms, self.scales) if s.any())
+
     def _check_scale(self, j: int, s) -> np.ndarray:
         vals = s if isinstance(s, (list, tuple)) else [s]
         if len(vals) not in (1, self.channels):

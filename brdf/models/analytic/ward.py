@@ -72,3 +72,8 @@ class Ward(EmpiricalModel):
         self.energy_conserving = bool(np.all(self.rho_d + self.rho_s <= 1.0))
         self.kernel = empirical.model(empirical.WARD, (self.alpha_x, self.alpha_y, self._p_spec),
                                       [self.rho_d / np.pi, self.rho_s])
+
+    @property
+    def isotropic(self) -> bool:
+        """alpha_x == alpha_y: the exponent is then -tan^2 theta_h / alpha^2."""
+        return self.alpha_x == self.alpha_y
