@@ -11,12 +11,17 @@ import tempfile
 def write_text_atomically(path, text: str, mode: int | None = None) -> None:
     """Write ``text`` (UTF-8) to ``path`` atomically. ``mode``: the file's permissions (the
     temporary file, and so the result without it, is readable by its owner only)."""
+    write_bytes_atomically(path, text.encode("utf-8"), mode)
+
+
+def write_bytes_atomically(path, data: bytes, mode: int | None = None) -> None:
+    """Write ``data`` to ``path`` atomically; ``mode`` as for :func:`write_text_atomically`."""
     path = os.fspath(path)
     folder = os.path.dirname(os.path.abspath(path))
     fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(path)}.", suffix=".tmp", dir=folder)
     try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
             f.flush()
             os.fsync(f.fileno())
         if mode is not None:
