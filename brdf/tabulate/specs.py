@@ -102,5 +102,7 @@ def register() -> None:
     register_factory("table", table_from_spec, _describe(TABLE_DESCRIPTION, TABLE_PARAMS))
     register_factory("nbrdf", nbrdf.from_spec, _describe(nbrdf.NeuralMERL.__doc__, nbrdf.NeuralMERL.params))
     register_factory("neural", neural.from_spec, _describe(neural.DESCRIPTION, neural.NeuralBRDF.params))
+    from .rgl import model as rgl  # "rgl": a measured material of the RGL format (.bsdf)
+    register_factory("rgl", rgl.from_spec, rgl.registry_info())
     from . import choose  # "auto": chosen by error budget among the representations above
     register_factory("auto", choose.from_spec, choose.registry_info())
