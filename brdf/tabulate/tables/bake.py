@@ -11,6 +11,13 @@ and bins with no measured neighbour stay not measured (-1).
 
 After baking, the error E of the linear table against the source (tabulate.metrics) is
 measured on ``error_pairs`` random direction pairs and kept in ``table.error``.
+
+The table is isotropic: an anisotropic source (``brdf.isotropic`` False) is refused, since
+f at phi_h = 0 would silently stand for every phi_h. With ``average_phi_h`` the bins hold
+instead the average of f over phi_h (:func:`average_values`: the midpoint rule with
+:data:`PHI_H_NODES` nodes on [0, 2 pi), exact for the Fourier modes of f in phi_h below
+that count), and the stored error is that average's E against the anisotropic source.
+The 4D table (:mod:`brdf.tabulate.tables.table4d`) keeps phi_h.
 """
 
 from __future__ import annotations
@@ -21,6 +28,7 @@ import numpy as np
 
 from brdf import models
 from brdf.models.base import BRDF
+from brdf.models.halfdiff import from_halfdiff
 
 from . import lookup as kernels
 
@@ -31,6 +39,8 @@ from .table import (MERL_SHAPE, HalfAngleTable, above_horizon, bin_centres, cent
 #: pairs used for the error stored with a bake (the docs' error tables use 2^20 or more)
 DEFAULT_ERROR_PAIRS = 1 << 18
 _CHUNK = 1 << 18
+#: nodes of the phi_h average (midpoint rule on [0, 2 pi))
+PHI_H_NODES = 32
 
 
 def _as_brdf(source) -> BRDF:
@@ -95,10 +105,42 @@ def fill_below_horizon(values: np.ndarray, theta_h: str) -> np.ndarray:
     return values
 
 
-def centre_values(brdf: BRDF, shape, theta_h: str) -> np.ndarray:
+def check_isotropic(brdf: BRDF, average_phi_h: bool = False) -> None:
+    """``ValueError`` naming the way out when ``brdf`` is anisotropic and ``average_phi_h``
+    is not set: a 3D table would keep only its phi_h = 0 slice."""
+    if not average_phi_h and not brdf.isotropic:
+        raise ValueError(
+            "table.average_phi_h: the source is anisotropic (f depends on phi_h), which a 3D table "
+            "cannot hold; bake a 4D table (shape [NH, NPH, ND, NP], brdf bake --shape NH,NPH,ND,NP) "
+            "or set \"average_phi_h\": true to bake the phi_h average")
+
+
+def average_values(brdf: BRDF, shape, theta_h: str, nodes: int = PHI_H_NODES) -> np.ndarray:
+    """The average over phi_h of f at every bin centre, (nh * nd * np, C): the midpoint
+    rule, phi_h = (m + 1/2) 2 pi / ``nodes``, m = 0 .. nodes - 1."""
+    th, td, pd = bin_centres(shape, theta_h)
+    TH, TD, PD = np.meshgrid(th, td, pd, indexing="ij")
+    TH, TD, PD = TH.ravel(), TD.ravel(), PD.ravel()
+    out = np.zeros((TH.size, brdf.channels))
+    for m in range(int(nodes)):
+        phi_h = (m + 0.5) * (2 * np.pi / nodes)
+        for start in range(0, TH.size, _CHUNK):
+            sl = slice(start, start + _CHUNK)
+            wi, wo = from_halfdiff(TH[sl], np.full(TH[sl].size, phi_h), TD[sl], PD[sl])
+            out[sl] += brdf.eval(wi, wo)
+    return out / nodes
+
+
+def centre_values(brdf: BRDF, shape, theta_h: str, average_phi_h: bool = False) -> np.ndarray:
     """f of ``brdf`` at every bin centre, (nh, nd, np, C); below the horizon, where the
-    source has no value, that of the nearest bin above it (:func:`fill_below_horizon`)."""
+    source has no value, that of the nearest bin above it (:func:`fill_below_horizon`).
+    An anisotropic source is refused unless ``average_phi_h`` (then the phi_h average,
+    :func:`average_values`)."""
     shape = check_shape(shape)
+    check_isotropic(brdf, average_phi_h)
+    if average_phi_h and not brdf.isotropic:
+        out = average_values(brdf, shape, theta_h)
+        return fill_below_horizon(out.reshape(shape + (brdf.channels,)), theta_h)
     wi, wo = centre_directions(shape, theta_h)
     out = np.empty((wi.shape[0], brdf.channels))
     for start in range(0, wi.shape[0], _CHUNK):
@@ -127,8 +169,20 @@ def _wavelengths(brdf: BRDF):
     return None if w is None or len(w) != brdf.channels else np.asarray(w, dtype=np.float64)
 
 
+def error_record(table: BRDF, brdf: BRDF, error_pairs: int, seed: int) -> dict:
+    """What a bake stores as ``table.error``: E of the linear ``table`` against ``brdf``
+    on ``error_pairs`` random pairs, and how it was measured."""
+    return {
+        "metric": metrics.METRIC_NAME,
+        "interpolation": "linear",
+        "pairs": int(error_pairs),
+        "seed": int(seed),
+        "value": metrics.projected_rmse(table, brdf, n=int(error_pairs), seed=seed),
+    }
+
+
 def bake(source, shape=MERL_SHAPE, theta_h: str = "sqrt", error_pairs: int | None = None,
-         seed: int = 0) -> HalfAngleTable:
+         seed: int = 0, average_phi_h: bool = False) -> HalfAngleTable:
     """Tabulate ``source`` (a BRDF, a spec dict/JSON, or a HalfAngleTable).
 
     Parameters
@@ -137,27 +191,27 @@ def bake(source, shape=MERL_SHAPE, theta_h: str = "sqrt", error_pairs: int | Non
     theta_h : "sqrt" (MERL) or "linear" mapping of theta_h
     error_pairs : direction pairs for the stored error (0 to skip it; default
         ``DEFAULT_ERROR_PAIRS``)
+    average_phi_h : bake an anisotropic source's phi_h average (refused without it)
     """
     if error_pairs is None:
         error_pairs = DEFAULT_ERROR_PAIRS
     shape = check_shape(shape)
     theta_h = check_mapping(theta_h)
     brdf = _as_brdf(source)
+    average_phi_h = bool(average_phi_h) and not brdf.isotropic
     if isinstance(brdf, HalfAngleTable):
         values = resample(brdf, shape, theta_h)
     else:
-        values = centre_values(brdf, shape, theta_h)
+        values = centre_values(brdf, shape, theta_h, average_phi_h)
     table = HalfAngleTable(values, theta_h=theta_h, interpolation="linear",
                            wavelengths=_wavelengths(brdf),
                            source=describe_source(brdf))
     table.spec = {"model": "table", "source": describe_source(brdf), "shape": list(shape),
                   "theta_h": theta_h}
+    if average_phi_h:
+        table.spec["average_phi_h"] = True
     if error_pairs:
-        table.error = {
-            "metric": metrics.METRIC_NAME,
-            "interpolation": "linear",
-            "pairs": int(error_pairs),
-            "seed": int(seed),
-            "value": metrics.projected_rmse(table, brdf, n=int(error_pairs), seed=seed),
-        }
+        table.error = error_record(table, brdf, error_pairs, seed)
+        if average_phi_h:  # the value is the average's E against the anisotropic source
+            table.error["average_phi_h"] = {"rule": "midpoint", "nodes": PHI_H_NODES}
     return table

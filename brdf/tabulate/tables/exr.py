@@ -21,6 +21,20 @@ brdfErrorInfo      string  JSON: metric, interpolation, pairs, seed
 
 Negative values (not measured) are stored as they are.
 
+Anisotropic (4D) tables (:class:`brdf.tabulate.tables.table4d.AnisotropicTable`) use the
+same layout with phi_h as another slab in the rows: the image is n_phi_d wide and
+n_theta_h * n_phi_h * n_theta_d high, pixel (row = (i_theta_h * n_phi_h + i_phi_h) *
+n_theta_d + i_theta_d, column = i_phi_d) holding bin (i_theta_h, i_phi_h, i_theta_d,
+i_phi_d), with ``brdfFormat`` ``brdf-table4d/1`` and, instead of the v3i ``brdfShape``:
+
+=================  ======  ===================================================
+brdfShape          string  JSON [n_theta_h, n_phi_h, n_theta_d, n_phi_d]
+brdfAxes           string  ``theta_h,phi_h,theta_d,phi_d`` (the index order)
+brdfSymmetry       string  ``general`` (phi_h in [0, 2 pi)) or ``orthotropic``
+                           (phi_h in [0, pi/2])
+brdfIsotropic      int     1 when the source was isotropic, else 0
+=================  ======  ===================================================
+
 Before any pixel is decoded, :func:`check_file` reads the header from the file's bytes
 itself (the OpenEXR file layout: magic number, version and flags, then attributes
 ``name\\0 type\\0 size value`` until a null byte, then the chunk offset table), checks
@@ -42,6 +56,9 @@ from .. import limits
 from .table import HalfAngleTable, check_mapping, check_shape
 
 FORMAT = "brdf-table/1"
+#: the format of anisotropic tables (phi_h a slab of the image rows)
+FORMAT_4D = "brdf-table4d/1"
+AXES_4D = "theta_h,phi_h,theta_d,phi_d"
 
 
 class ExrFormatError(ValueError):
@@ -61,15 +78,27 @@ def channel_names(table: HalfAngleTable) -> list[str]:
 def write(table: HalfAngleTable, path) -> None:
     import OpenEXR
 
+    if len(table.shape) == 4:
+        return _write4d(table, path)
     nh, nd, npd = table.shape
     names = channel_names(table)
+    header = {**_common_header(table), "brdfFormat": FORMAT, "brdfShape": np.array([nh, nd, npd], dtype=np.int32)}
+    channels = {
+        name: np.ascontiguousarray(table.values[..., c].reshape(nh * nd, npd), dtype=np.float32)
+        for c, name in enumerate(names)
+    }
+    OpenEXR.File(header, channels).write(os.fspath(path))
+
+
+def _common_header(table) -> dict:
+    """The attributes both layouts share (channels, units, source, error)."""
+    import OpenEXR
+
     header = {
         "compression": OpenEXR.ZIP_COMPRESSION,
         "type": OpenEXR.scanlineimage,
-        "brdfFormat": FORMAT,
-        "brdfShape": np.array([nh, nd, npd], dtype=np.int32),
         "brdfThetaHalf": table.theta_h,
-        "brdfChannels": ",".join(names),
+        "brdfChannels": ",".join(channel_names(table)),
         "units": "1/sr",
         "brdfSource": table.source_json(),
     }
@@ -78,9 +107,19 @@ def write(table: HalfAngleTable, path) -> None:
     if table.error is not None:
         header["brdfError"] = float(table.error["value"])
         header["brdfErrorInfo"] = json.dumps(table.error, sort_keys=True)
+    return header
+
+
+def _write4d(table, path) -> None:
+    """An anisotropic table: phi_h a slab of the rows (see the module notes)."""
+    import OpenEXR
+
+    nh, nph, nd, npd = table.shape
+    header = {**_common_header(table), "brdfFormat": FORMAT_4D, "brdfShape": json.dumps([nh, nph, nd, npd]),
+              "brdfAxes": AXES_4D, "brdfSymmetry": table.symmetry, "brdfIsotropic": int(bool(table.isotropic))}
     channels = {
-        name: np.ascontiguousarray(table.values[..., c].reshape(nh * nd, npd), dtype=np.float32)
-        for c, name in enumerate(names)
+        name: np.ascontiguousarray(table.values[..., c].reshape(nh * nph * nd, npd), dtype=np.float32)
+        for c, name in enumerate(channel_names(table))
     }
     OpenEXR.File(header, channels).write(os.fspath(path))
 
@@ -254,6 +293,8 @@ def _without(error: Exception, path: str, name: str) -> str:
 
 
 def _check_header(name, header: dict) -> dict:
+    if header.get("brdfFormat") == FORMAT_4D:
+        return _check_header4d(name, header)
     if header.get("brdfFormat") != FORMAT:
         raise ExrFormatError(f"{name}: not a BRDF table EXR (brdfFormat is {header.get('brdfFormat')!r}, expected {FORMAT!r})")
     try:
@@ -266,11 +307,16 @@ def _check_header(name, header: dict) -> dict:
     if (width, height) != (shape[2], shape[0] * shape[1]):
         raise ExrFormatError(
             f"{name}: image is {width} x {height}, but brdfShape {list(shape)} needs {shape[2]} x {shape[0] * shape[1]}")
+    return _check_rest(name, header, {"shape": shape, "theta_h": theta_h})
+
+
+def _check_rest(name, header: dict, out: dict) -> dict:
+    """The channel list and the JSON and error attributes both layouts share, into ``out``."""
     names = str(header.get("brdfChannels", "")).split(",")
     present = sorted(ch.name for ch in header["channels"])
     if not names or sorted(names) != present:
         raise ExrFormatError(f"{name}: brdfChannels {names} does not match the image channels {present}")
-    out = {"shape": shape, "theta_h": theta_h, "names": names}
+    out["names"] = names
     for key in ("brdfSource", "brdfErrorInfo", "brdfWavelengths"):
         if key in header:
             try:
@@ -280,6 +326,34 @@ def _check_header(name, header: dict) -> dict:
     if "brdfError" in header:
         out["brdfError"] = float(header["brdfError"])
     return out
+
+
+def _check_header4d(name, header: dict) -> dict:
+    """The attributes of an anisotropic table, checked against each other and the image
+    size before any pixel is decoded (the decoded size was bounded by check_file)."""
+    from .table4d import check_shape4, check_symmetry
+
+    try:
+        raw = header.get("brdfShape")
+        shape = check_shape4(json.loads(raw) if isinstance(raw, str) else raw, "brdfShape")
+        theta_h = check_mapping(header.get("brdfThetaHalf"), "brdfThetaHalf")
+        symmetry = check_symmetry(header.get("brdfSymmetry"), "brdfSymmetry")
+    except (ValueError, TypeError) as e:
+        raise ExrFormatError(f"{name}: bad 4D table header: {e}") from None
+    if header.get("brdfAxes") != AXES_4D:
+        raise ExrFormatError(f"{name}: bad 4D table header: brdfAxes is {header.get('brdfAxes')!r}, "
+                             f"expected {AXES_4D!r}")
+    isotropic = header.get("brdfIsotropic")
+    if isotropic not in (0, 1) or isinstance(isotropic, bool):
+        raise ExrFormatError(f"{name}: bad 4D table header: brdfIsotropic is {isotropic!r}, expected 0 or 1")
+    (x0, y0), (x1, y1) = (np.asarray(a).tolist() for a in header["dataWindow"])
+    width, height = x1 - x0 + 1, y1 - y0 + 1
+    nh, nph, nd, npd = shape
+    if (width, height) != (npd, nh * nph * nd):
+        raise ExrFormatError(f"{name}: image is {width} x {height}, but brdfShape {list(shape)} needs "
+                             f"{npd} x {nh * nph * nd}")
+    return _check_rest(name, header, {"shape": shape, "theta_h": theta_h, "symmetry": symmetry,
+                                      "isotropic": bool(isotropic)})
 
 
 def read(path, interpolation: str = "linear", name: str | None = None, **limit_kw) -> HalfAngleTable:
@@ -293,13 +367,12 @@ def read(path, interpolation: str = "linear", name: str | None = None, **limit_k
     name = path if name is None else name
     info = read_header(path, name, **limit_kw)
     channels = _decode(path, name)
-    nh, nd, npd = info["shape"]
-    values = np.empty((nh, nd, npd, len(info["names"])))
+    values = np.empty(tuple(info["shape"]) + (len(info["names"]),))
     for c, ch in enumerate(info["names"]):
         px = np.asarray(channels[ch].pixels)
         if px.dtype != np.float32:
             raise ExrFormatError(f"{name}: channel {ch} is {px.dtype}, expected FLOAT (float32)")
-        values[..., c] = px.reshape(nh, nd, npd)
+        values[..., c] = px.reshape(info["shape"])
     if not np.all(np.isfinite(values)):
         raise ExrFormatError(f"{name}: invalid content: NaN or infinite values")
     wavelengths = info.get("brdfWavelengths")
@@ -309,6 +382,13 @@ def read(path, interpolation: str = "linear", name: str | None = None, **limit_k
     if error is None and "brdfError" in info:
         error = {"value": info["brdfError"]}
     source = info.get("brdfSource")
+    if "symmetry" in info:
+        from .table4d import AnisotropicTable
+
+        return AnisotropicTable(values, theta_h=info["theta_h"], symmetry=info["symmetry"],
+                                interpolation=interpolation, wavelengths=wavelengths,
+                                source=source if isinstance(source, dict) else {}, error=error, path=path,
+                                isotropic=info["isotropic"])
     return HalfAngleTable(values, theta_h=info["theta_h"], interpolation=interpolation,
                           wavelengths=wavelengths, source=source if isinstance(source, dict) else {},
                           error=error, path=path)

@@ -1,4 +1,6 @@
-"""Loading and saving tables by file name: ``.binary`` (MERL) or ``.exr``."""
+"""Loading and saving tables by file name: ``.binary`` (MERL) or ``.exr`` (the isotropic
+table, or the anisotropic 4D table of :mod:`brdf.tabulate.tables.table4d`, told apart by the
+file's ``brdfFormat``)."""
 
 from __future__ import annotations
 
@@ -18,7 +20,7 @@ def _module(path):
 
 
 def load(path, interpolation: str = "linear") -> HalfAngleTable:
-    """Read a table file; ``interpolation`` is "linear" or "nearest"."""
+    """Read a table file (3D or 4D); ``interpolation`` is "linear" or "nearest"."""
     mod = _module(path)
     if not os.path.isfile(os.fspath(path)):
         raise FileNotFoundError(f"{os.fspath(path)}: no such file")
