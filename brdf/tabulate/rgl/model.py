@@ -396,6 +396,10 @@ def from_spec(spec: dict) -> RGLBRDF:
         raise ValueError(f"rgl.path: {values['path']}: no such file") from None
     except IsADirectoryError:
         raise ValueError(f"rgl.path: {values['path']}: a folder, not a file") from None
+    except ValueError as e:
+        if str(e).startswith("rgl."):
+            raise
+        raise ValueError(f"rgl.path: {e}") from None
     brdf.spec = {"model": "rgl", "path": values["path"]}
     if values["wavelengths"] is not None:
         brdf.spec["wavelengths"] = list(values["wavelengths"])
