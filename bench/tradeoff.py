@@ -52,8 +52,10 @@ def materials(quick: bool) -> list[tuple[str, dict]]:
 def run(ctx: Context) -> str:
     import tempfile
 
+    from brdf.service.rates import measure_service
     from brdf.tabulate import ladder
 
+    ladder.register_service_rates(measure_service)
     service = os.environ.get("BRDF_BENCH_TRADEOFF_SERVICE", "") == "1"
     results = []
     for mid, spec in materials(ctx.quick):

@@ -314,6 +314,9 @@ def test_terminated_run_leaves_no_file_and_no_temporary(tmp_path):
 def test_service_rates_of_the_same_representations():
     """``service=True``: a ``brdf serve`` subprocess holds every rung (the table by its saved
     EXR file) and answers as the in-process representation does, to float32 rounding."""
+    from brdf.service.rates import measure_service
+
+    ladder.register_service_rates(measure_service)
     rungs = [ladder.default_rungs(GGX)[0]] + _tables(GGX, [(16, 16, 32)], ("nearest",))
     result = ladder.run_ladder(GGX, rungs, service=True, **SMALL)
     for r in result.rungs:
@@ -321,6 +324,12 @@ def test_service_rates_of_the_same_representations():
         assert all(_finite(r.service[k]) and r.service[k] > 0 for k in ("eval", "pdf", "sample"))
         assert r.service["eval_difference"] < 1e-5, r.name
     assert "service eval / pdf / sample M/s" in ladder.markdown([result])
+
+
+def test_service_rates_without_the_service_layer_say_so(monkeypatch):
+    monkeypatch.setattr(ladder, "_service_rates", None)
+    with pytest.raises(RuntimeError, match="service rates need the service layer"):
+        ladder.run_ladder(LAMBERT, [ladder.default_rungs(LAMBERT)[0]], service=True, **SMALL)
 
 
 def test_rung_names_may_belong_to_either_kind_of_material(tmp_path):

@@ -144,10 +144,20 @@ def catalog_resolver(material_id: str) -> dict | None:
     return None
 
 
+def service_rates(*args, **kwargs) -> None:
+    """``brdf tradeoff --service``: :func:`brdf.service.rates.measure_service` (imported when used)."""
+    from .rates import measure_service
+
+    measure_service(*args, **kwargs)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="brdf", description="BRDF tabulation and sampling service")
     sub = parser.add_subparsers(dest="command", required=True)
     table_cli.add_commands(sub, resolver=catalog_resolver)
+    from brdf.tabulate import ladder
+
+    ladder.register_service_rates(service_rates)
     serve = sub.add_parser("serve", help="run the HTTP service",
                            description="Run the HTTP service. Unset flags come from BRDF_* variables.")
     serve.add_argument("--host", help="address to listen on (BRDF_HOST, default 127.0.0.1)")

@@ -38,7 +38,9 @@ measurement this package ships (so the catalog's own 90x90x180 table of it is on
   repeats on ``rate_pairs`` random pairs (the timer is an argument, :func:`best_time` by default);
 * optionally the same over the HTTP service (``service=True``): a ``brdf serve`` subprocess on a
   free loopback port whose catalog holds every rung (tables and fits by their saved files),
-  queried in binary with :mod:`brdf_client` in 65,536-pair requests, 2 in flight;
+  queried in binary with :mod:`brdf_client` in 65,536-pair requests, 2 in flight (measured by
+  :mod:`brdf.service.rates`, which the ``brdf`` command registers: this layer does not import
+  the service);
 * bytes in memory (the arrays the representation holds once eval, pdf and sample have been used:
   values, lookup array, sampling structures, weights) and on disk (the rung saved in its own
   format: EXR for tables, ONNX for neural fits, the spec's JSON for analytic models);
@@ -65,11 +67,9 @@ import json
 import math
 import os
 import shutil
-import subprocess
 import sys
 import tempfile
 import time
-import urllib.request
 from dataclasses import asdict, dataclass, field
 from typing import Callable
 
@@ -108,9 +108,6 @@ PHI_O = 40.0
 #: added to the run's seed for the error pairs, so that they are independent of the pairs any
 #: rung was built from (fits use ``seed`` and their own validation seed 1; bakes use none)
 ERROR_SEED = 104_729
-#: rows per request over the service, and requests in flight
-SERVICE_BATCH = 65536
-SERVICE_CONCURRENCY = 2
 #: the error budgets of the headline: the fastest representation within each
 BUDGETS = (0.01, 0.001)
 #: models whose spec is measured data rather than an analytic formula
@@ -662,95 +659,24 @@ def run_ladder(source, rungs=None, pairs: int = metrics.DEFAULT_PAIRS, seed: int
 
 
 # -- over the service -----------------------------------------------------------------------
-def _free_port() -> int:
-    import socket
-
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+#: ``measure(built, n, repeats, timer, seed, say)`` of the service layer, registered by the ``brdf``
+#: command and the benchmark (:func:`register_service_rates`); this layer does not import it
+_service_rates: Callable | None = None
 
 
-def _wait_ready(url: str, proc, timeout: float) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if proc.poll() is not None:
-            raise RuntimeError(f"brdf serve exited with status {proc.returncode} before it was ready")
-        try:
-            with urllib.request.urlopen(url + "/healthz", timeout=1.0) as r:
-                if r.status == 200:
-                    return
-        except OSError:
-            pass
-        time.sleep(0.1)
-    raise RuntimeError(f"brdf serve did not answer within {timeout:g} s")
+def register_service_rates(measure: Callable) -> None:
+    """Register the function that measures rungs over HTTP for ``service=True``
+    (:func:`brdf.service.rates.measure_service`)."""
+    global _service_rates
+    _service_rates = measure
 
 
-def _served_difference(client, material_id, brdf, wi, wo) -> float:
-    """Largest |f_served - f| / max |f| over the pairs (the wire carries float32 directions,
-    so the in-process side is evaluated on the same rounded directions): how far the served
-    representation is from the one measured in-process."""
-    wi32, wo32 = (np.asarray(a, np.float32).astype(np.float64) for a in (wi, wo))
-    f = brdf.eval(wi32, wo32)
-    served = np.asarray(client.eval(material_id, wi32, wo32), dtype=np.float64)
-    scale = float(np.max(np.abs(f))) or 1.0
-    return float(np.max(np.abs(served - f))) / scale
-
-
-def measure_service(built, n: int, repeats: int, timer, seed: int, say=lambda text: None,
-                    timeout: float = 600.0) -> None:
-    """Rates of every built rung over HTTP: one ``brdf serve`` subprocess on a free loopback port
-    whose catalog holds the rungs (``rung-K``: their saved files or specs), queried with
-    ``brdf_client.Client`` in binary, :data:`SERVICE_BATCH`-row requests, 2 in flight; each
-    :class:`RungResult` gets ``service = {"eval", "pdf", "sample"}`` in queries per second, and
-    ``"eval_difference"``: the largest difference of the served eval from the in-process one,
-    relative to the largest value (a check that the service holds the representation measured)."""
-    from brdf_client import Client
-
-    entries = [{"id": f"rung-{k}", "spec": spec, "description": res.name}
-               for k, (res, spec, _) in enumerate(built) if spec is not None]
-    if not entries:
-        return
-    rng = np.random.default_rng(seed)
-    n = max(n, SERVICE_CONCURRENCY * SERVICE_BATCH)  # at least one full batch per request in flight
-    wi, wo, u = _hemisphere(rng, n), _hemisphere(rng, n), rng.random((n, 3))
-    with tempfile.TemporaryDirectory(prefix="brdf-ladder-serve-") as folder:
-        catalog = os.path.join(folder, "catalog.json")
-        with open(catalog, "w", encoding="utf-8") as f:
-            json.dump(entries, f)
-        port = _free_port()
-        url = f"http://127.0.0.1:{port}"
-        log = open(os.path.join(folder, "serve.log"), "wb")
-        proc = subprocess.Popen([sys.executable, "-m", "brdf.service.cli", "serve", "--host", "127.0.0.1",
-                                 "--port", str(port), "--no-builtin", "--catalog", catalog],
-                                stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT)
-        try:
-            try:
-                _wait_ready(url, proc, timeout)
-            except RuntimeError as e:
-                log.flush()
-                with open(os.path.join(folder, "serve.log"), "rb") as f:
-                    tail = f.read()[-600:].decode(errors="replace").strip().splitlines()
-                raise RuntimeError(f"{e}: {tail[-1] if tail else ''}") from None
-            with Client(url, chunk_rows=SERVICE_BATCH, concurrency=SERVICE_CONCURRENCY, timeout=300) as client:
-                for k, (res, spec, brdf) in enumerate(built):
-                    if spec is None:
-                        continue
-                    mid = f"rung-{k}"
-                    say(f"service: {res.name}")
-                    res.service = {
-                        "eval": n / timer(lambda: client.eval(mid, wi, wo), repeats),
-                        "pdf": n / timer(lambda: client.pdf(mid, wi, wo), repeats),
-                        "sample": n / timer(lambda: client.sample(mid, wo, u), repeats),
-                        "eval_difference": _served_difference(client, mid, brdf, wi[:4096], wo[:4096]),
-                    }
-        finally:
-            proc.terminate()
-            try:
-                proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
-            log.close()
+def measure_service(built, n: int, repeats: int, timer, seed: int, say=lambda text: None) -> None:
+    """The registered service measurement of ``built`` ((result, service spec, brdf) per rung)."""
+    if _service_rates is None:
+        raise RuntimeError("service rates need the service layer: brdf.service.rates.measure_service "
+                           "is registered by the brdf command (brdf.tabulate.ladder.register_service_rates)")
+    _service_rates(built, n, repeats, timer, seed, say)
 
 
 # -- choosing -------------------------------------------------------------------------------
