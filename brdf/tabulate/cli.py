@@ -3,8 +3,8 @@
 ``service.cli`` adds ``serve`` and is the console entry point. Errors in the user's
 input exit with status 2 and a one-line message (:class:`UsageError`).
 
-    brdf bake SOURCE... --out DIR [--format exr|merl] [--shape NH,ND,NP]
-              [--theta-h sqrt|linear] [--shard I/N] [--jobs N] [--force]
+    brdf bake SOURCE... --out DIR [--format exr|merl] [--shape NH,ND,NP | NH,NPH,ND,NP]
+              [--symmetry general|orthotropic] [--theta-h sqrt|linear] [--shard I/N] [--jobs N] [--force]
     brdf bake SOURCE... --out DIR --max-error E ...   (adaptive: the grid is searched)
     brdf info FILE
     brdf fit SOURCE -o OUT.onnx [--hidden 21,21] [--epochs N] [--samples N] [--seed S]
@@ -121,13 +121,17 @@ def expand_source(source: str) -> list[Job]:
     return [Job(_check_id(source, source), spec=resolve_id(source))]
 
 
-def parse_shape(text: str) -> tuple[int, int, int]:
+def parse_shape(text: str) -> tuple[int, ...]:
+    """NH,ND,NP (an isotropic table) or NH,NPH,ND,NP (an anisotropic 4D table)."""
     from .tables.table import check_shape
+    from .tables.table4d import check_shape4
 
     try:
-        return check_shape([int(x) for x in text.split(",")])
+        dims = [int(x) for x in text.split(",")]
+        return check_shape4(dims) if len(dims) == 4 else check_shape(dims)
     except ValueError:
-        raise UsageError(f"--shape: expected three positive integers NH,ND,NP, got {text!r}") from None
+        raise UsageError(f"--shape: expected three positive integers NH,ND,NP or four NH,NPH,ND,NP, "
+                         f"got {text!r}") from None
 
 
 def parse_max_error(text, shape, theta_h, fmt):
@@ -165,7 +169,7 @@ def output_path(out_dir: str, job: Job, fmt: str) -> str:
     return os.path.join(out_dir, job.id + EXTENSIONS[fmt])
 
 
-def is_complete(path: str, fmt: str, shape, theta_h: str, max_error=None) -> bool:
+def is_complete(path: str, fmt: str, shape, theta_h: str, max_error=None, symmetry=None) -> bool:
     """Whether ``path`` is already a readable output of the requested grid (or target)."""
     if not os.path.isfile(path):
         return False
@@ -174,6 +178,8 @@ def is_complete(path: str, fmt: str, shape, theta_h: str, max_error=None) -> boo
             from .tables.exr import read_header
 
             info = read_header(path)
+            if info.get("symmetry", symmetry) != symmetry:
+                return False
             if max_error is not None:
                 return (info.get("brdfErrorInfo") or {}).get("adaptive", {}).get("max_error") == max_error
             return info["shape"] == tuple(shape) and info["theta_h"] == theta_h
@@ -186,7 +192,7 @@ def is_complete(path: str, fmt: str, shape, theta_h: str, max_error=None) -> boo
         return False
 
 
-def bake_job(job: Job, out_dir: str, fmt: str, shape, theta_h: str, max_error=None) -> str:
+def bake_job(job: Job, out_dir: str, fmt: str, shape, theta_h: str, max_error=None, symmetry=None) -> str:
     """Make one output atomically; returns its path."""
     from brdf import models
 
@@ -199,6 +205,10 @@ def bake_job(job: Job, out_dir: str, fmt: str, shape, theta_h: str, max_error=No
         from .tables.adaptive import adaptive_bake
 
         table = adaptive_bake(source, max_error)
+    elif len(shape) == 4:
+        from .tables.table4d import bake as bake4d
+
+        table = bake4d(source, shape=shape, symmetry=symmetry, theta_h=theta_h)
     else:
         table = bake(source, shape=shape, theta_h=theta_h)
     final = output_path(out_dir, job, fmt)
@@ -213,9 +223,9 @@ def bake_job(job: Job, out_dir: str, fmt: str, shape, theta_h: str, max_error=No
 
 
 def _run_job(args):
-    job, out_dir, fmt, shape, theta_h, max_error = args
+    job, out_dir, fmt, shape, theta_h, max_error, symmetry = args
     try:
-        bake_job(job, out_dir, fmt, shape, theta_h, max_error)
+        bake_job(job, out_dir, fmt, shape, theta_h, max_error, symmetry)
         return job.id, None
     except Exception as e:  # a bad source must not stop the batch
         return job.id, f"{type(e).__name__}: {e}" if not isinstance(e, ValueError) else str(e)
@@ -227,8 +237,18 @@ def run_bake(args) -> int:
 
     from .tables.table import MERL_SHAPE
 
+    from .tables.table4d import DEFAULT_SHAPE, DEFAULT_SYMMETRY
+
     max_error = parse_max_error(args.max_error, args.shape, args.theta_h, args.format)
-    shape = parse_shape(args.shape or "90,90,180")
+    if max_error is not None and args.symmetry is not None:
+        raise UsageError("--max-error: not with --symmetry (an adaptive table is isotropic)")
+    default = ",".join(map(str, DEFAULT_SHAPE)) if args.symmetry is not None else "90,90,180"
+    shape = parse_shape(args.shape or default)
+    if args.symmetry is not None and len(shape) != 4:
+        raise UsageError("--symmetry: only with a 4D --shape NH,NPH,ND,NP (a 3D table is isotropic)")
+    symmetry = (args.symmetry or DEFAULT_SYMMETRY) if len(shape) == 4 else None
+    if symmetry is not None and args.format == "merl":
+        raise UsageError("--format merl: MERL .binary holds only isotropic 90,90,180 tables; use exr")
     args.theta_h = args.theta_h or "sqrt"
     shard_i, shard_n = parse_shard(args.shard)
     if args.jobs < 1:
@@ -256,9 +276,11 @@ def run_bake(args) -> int:
     jobs = list(seen.values())[shard_i::shard_n]
 
     todo = [j for j in jobs if args.force or not is_complete(output_path(args.out, j, args.format),
-                                                              args.format, shape, args.theta_h, max_error)]
+                                                              args.format, shape, args.theta_h, max_error, symmetry)]
     skipped = len(jobs) - len(todo)
-    work = [(j, args.out, args.format, shape, args.theta_h, max_error) for j in todo]
+    work = [(j, args.out, args.format, shape, args.theta_h, max_error, symmetry) for j in todo]
+    if symmetry is None and max_error is None:
+        _refuse_anisotropic(todo)
     bar = tqdm(total=len(work), desc="bake", unit="table", file=sys.stderr, disable=not work)
     made = 0
     try:
@@ -290,6 +312,23 @@ def run_bake(args) -> int:
     for f in failures:
         print(f"brdf: failed: {f.label}: {f.message}", file=sys.stderr)
     return 1 if failures else 0
+
+
+def _refuse_anisotropic(jobs: list[Job]) -> None:
+    """``UsageError`` (exit 2, one line) when a spec source of a 3D bake is anisotropic: the
+    bake would refuse it, and the way out is a 4D shape (or ``"average_phi_h"`` in a spec)."""
+    from brdf import models
+
+    for job in jobs:
+        if job.spec is None or job.spec.get("model") in ("table", "auto"):
+            continue  # a file, or a representation whose own bake checks its source
+        try:
+            anisotropic = not models.from_spec(job.spec).isotropic
+        except ValueError:
+            continue  # reported by its bake, with the other failures
+        if anisotropic:
+            raise UsageError(f"{job.id}: the source is anisotropic, which a 3D table cannot hold; "
+                             f"bake a 4D table with --shape NH,NPH,ND,NP [--symmetry orthotropic|general]")
 
 
 def _fmt(v) -> str:
@@ -395,6 +434,8 @@ def add_commands(sub: argparse._SubParsersAction, resolver: Resolver | None = No
     bake.add_argument("--out", required=True, metavar="DIR", help="output directory")
     bake.add_argument("--format", choices=sorted(EXTENSIONS), default="exr")
     bake.add_argument("--shape", default=None, metavar="NH,ND,NP", help="grid (default 90,90,180)")
+    bake.add_argument("--symmetry", choices=["general", "orthotropic"], default=None,
+                      help="phi_h fold of a 4D table (default orthotropic; alone: the default 4D shape)")
     bake.add_argument("--theta-h", dest="theta_h", choices=["sqrt", "linear"], default=None,
                       help="theta_h mapping (default sqrt)")
     bake.add_argument("--max-error", dest="max_error", default=None, metavar="E",
