@@ -75,7 +75,7 @@ from brdf.models.base import BRDF, Sample
 from brdf.models.params import Param, check_spec
 
 from . import tensor
-from .warp import PARALLEL_ROWS, Marginal2D, eval_point, invert_point, sample_point, slices
+from .warp import PARALLEL_ROWS, Marginal2D, eval_channels, eval_point, invert_point, sample_point, slices
 
 _jit = dict(cache=True, nogil=True, error_model="numpy")
 _F32, _U8 = np.dtype("<f4"), np.dtype("<u1")
@@ -246,7 +246,8 @@ def _scale(t, u_mx, u_my, theta_v, phi_v):
 
 @njit(**_jit)
 def _eval_row(t, lx, ly, lz, vx, vy, vz, r, f, want_f):
-    """f(l, v) into f[r] (when ``want_f``); returns pdf(l | v). l, v unit, above the horizon."""
+    """f(l, v) into f[r] when ``want_f`` (then returns 0), else returns pdf(l | v). l, v unit,
+    above the horizon."""
     fx, fy = _fold(vx, vy, t.reduction)
     lx, ly, vx, vy = lx * fx, ly * fy, vx * fx, vy * fy
     mx, my, mz = lx + vx, ly + vy, lz + vz
@@ -260,9 +261,9 @@ def _eval_row(t, lx, ly, lz, vx, vy, vz, r, f, want_f):
     k, w = slices(t.phi_i, t.theta_i, phi_v, theta_v)
     sx, sy, p_vndf = invert_point(t.vndf, t.vndf_marg, t.vndf_cond, k, w, u_mx, u_my)
     if want_f:
-        scale = _scale(t, u_mx, u_my, theta_v, phi_v) / lz
-        for c in range(f.shape[1]):
-            f[r, c] = max(eval_point(t.spectra, c, k, w, sx, sy) * scale, 0.0)
+        eval_channels(t.spectra, k, w, sx, sy, _scale(t, u_mx, u_my, theta_v, phi_v) / lz, f, r)
+    if want_f:  # eval does not need the density
+        return 0.0
     p_lum = eval_point(t.luminance4, 0, k, w, sx, sy)
     jac = max(2.0 * math.pi * math.pi * u_mx * math.sqrt(mx * mx + my * my), 1e-6) * 4.0 * (vx * mx + vy * my + vz * mz)
     return p_vndf * p_lum / jac
@@ -290,9 +291,7 @@ def _sample_row(t, vx, vy, vz, u1, u2, r, wi, pdf, weight):
             weight[r, c] = 0.0
         return
     pdf[r] = p
-    scale = _scale(t, u_mx, u_my, theta_v, phi_v) / p
-    for c in range(weight.shape[1]):
-        weight[r, c] = max(eval_point(t.spectra, c, k, w, sx, sy) * scale, 0.0)
+    eval_channels(t.spectra, k, w, sx, sy, _scale(t, u_mx, u_my, theta_v, phi_v) / p, weight, r)
 
 
 @njit(parallel=True, **_jit)

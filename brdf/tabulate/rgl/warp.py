@@ -182,6 +182,13 @@ def invert_point(data, marg, cond, k, w, x, y):
 
 
 @njit(**_jit)
+def _bilinear(data, s, c, py, px, ty, tx):
+    """Channel c of slice s of ``data`` (S, C, H, W), bilinear in the cell (py, px)."""
+    return ((1.0 - ty) * ((1.0 - tx) * data[s, c, py, px] + tx * data[s, c, py, px + 1])
+            + ty * ((1.0 - tx) * data[s, c, py + 1, px] + tx * data[s, c, py + 1, px + 1]))
+
+
+@njit(**_jit)
 def eval_point(data, c, k, w, x, y):
     """Bilinear interpolant of channel ``c`` of ``data`` (S, C, H, W) at (x, y), blended over
     the slices k, w (Mitsuba's ``Marginal2D::eval``)."""
@@ -189,10 +196,22 @@ def eval_point(data, c, k, w, x, y):
     py, ty = _cell(y, data.shape[2])
     v = 0.0
     for q in range(4):
-        a = data[k[q], c]
-        v += w[q] * ((1.0 - ty) * ((1.0 - tx) * a[py, px] + tx * a[py, px + 1])
-                     + ty * ((1.0 - tx) * a[py + 1, px] + tx * a[py + 1, px + 1]))
+        if w[q] != 0.0:
+            v += w[q] * _bilinear(data, k[q], c, py, px, ty, tx)
     return v
+
+
+@njit(**_jit)
+def eval_channels(data, k, w, x, y, scale, out, r):
+    """out[r, c] = max(scale * (:func:`eval_point` of channel c), 0) for every channel."""
+    px, tx = _cell(x, data.shape[3])
+    py, ty = _cell(y, data.shape[2])
+    for c in range(data.shape[1]):
+        v = 0.0
+        for q in range(4):
+            if w[q] != 0.0:
+                v += w[q] * _bilinear(data, k[q], c, py, px, ty, tx)
+        out[r, c] = max(v * scale, 0.0)
 
 
 # -- batches -----------------------------------------------------------------------------
