@@ -205,6 +205,8 @@ EXTREMES: dict[str, tuple[dict, ...]] = {
 #: registered names deliberately not exercised by this harness, with the reason
 EXEMPT: dict[str, str] = {
     "auto": "resolves to another registered representation (a table, a fit, the source), each cased itself",
+    "rgl": "reads a .bsdf file: tests/test_rgl.py writes its own and runs these checks (chi-square, pdf and "
+           "weight of samples, below-horizon and invalid input) on them",
 }
 
 
