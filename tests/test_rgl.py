@@ -19,7 +19,11 @@ with and without the ``jacobian`` flag. What is proven:
   pdf; the samples equal the reference sampler's for the same uniforms;
 * malformed files (truncated, wrong dtypes and shapes, NaN, inconsistent isotropic and
   anisotropic fields, hostile sizes) raise ValueError naming the field, within bounded memory;
-* Mitsuba 3's own ``measured`` plugin, where it is installed, gives the same eval and pdf.
+* Mitsuba 3's own ``measured`` plugin, where it is installed, gives the same eval and pdf;
+* files written by brdf.tabulate.rgl.write (from an RGB, a spectral and an anisotropic GGX
+  source) read back as their source within the format's interpolation error, are what the
+  reference reads, pass chi-square, and load in Mitsuba (spectral files in its spectral
+  variant, RGB files in its RGB variant).
 
 Reciprocity is not asserted: the format's interpolation does not have it (the view direction
 is a table parameter, the light is not).
@@ -527,16 +531,20 @@ def test_warp_density_integrates_to_one():
 
 
 # -- eval and pdf against the reference ----------------------------------------------------------
-@pytest.mark.parametrize("name", list(MATERIALS))
-def test_eval_pdf_equal_reference(files, name):
-    path = files(name)
+def assert_equals_reference(path, n, seed):
+    """eval and pdf of the package equal the reference reader's at n random pairs."""
     ours, ref = RGLBRDF(path), RefRGL(path)
-    l, v = random_pairs(150, 1)
+    l, v = random_pairs(n, seed)
     f_ref, p_ref = ref.eval_pdf(l, v)
     np.testing.assert_allclose(ours.eval(l, v), f_ref, rtol=1e-4, atol=1e-6 * f_ref.max())
     np.testing.assert_allclose(ours.pdf(l, v), p_ref, rtol=1e-4, atol=1e-6 * p_ref.max())
     assert ours.isotropic == ref.iso
     assert ours.reduction == ref.red
+
+
+@pytest.mark.parametrize("name", list(MATERIALS))
+def test_eval_pdf_equal_reference(files, name):
+    assert_equals_reference(files(name), 150, 1)
 
 
 @pytest.mark.parametrize("name", ["iso1", "aniso4"])
@@ -791,3 +799,97 @@ def test_mitsuba_rgb_file_agrees(files):
         got = np.array(plugin.eval(ctx, si, mi.Vector3f(*l[j])))
         np.testing.assert_allclose(got, f[j] * l[j, 2], rtol=2e-3, atol=1e-5 * max(f[j].max(), 1e-3))
         np.testing.assert_allclose(plugin.pdf(ctx, si, mi.Vector3f(*l[j])), p[j], rtol=2e-3, atol=1e-6)
+
+
+# -- writing ---------------------------------------------------------------------------------
+#: sources written by brdf.tabulate.rgl.write (at reduced resolutions, to keep the test short):
+#: RGB through the upsampling, spectral at their own wavelengths, isotropic and anisotropic
+WRITE_SOURCES = {
+    "ggx-cu": {"model": "microfacet", "distribution": "ggx", "alpha": 0.3, "ior": "Cu"},
+    "ggx-cu-spectral": {"model": "microfacet", "distribution": "ggx", "alpha": 0.3, "ior": "Cu",
+                        "wavelengths": [450.0, 550.0, 650.0, 750.0]},
+    "ggx-al-aniso": {"model": "microfacet", "distribution": "ggx", "alpha_u": 0.2, "alpha_v": 0.4, "ior": "Al"},
+}
+WRITE_RES = dict(theta_i=6, ndf_res=48, vndf_res=32, res=16)
+
+
+@pytest.fixture(scope="module")
+def written(tmp_path_factory):
+    from brdf.tabulate.rgl import write
+
+    folder = tmp_path_factory.mktemp("rgl-written")
+    cache = {}
+
+    def get(name, spectral=True):
+        if (name, spectral) not in cache:
+            path = folder / f"{name}{'' if spectral else '-rgb'}.bsdf"
+            write.write(WRITE_SOURCES[name], path, spectral=spectral, **WRITE_RES)
+            cache[name, spectral] = path
+        return cache[name, spectral]
+
+    return get
+
+
+def test_upsampling_basis_reduces_to_the_unit_colours():
+    from brdf.tabulate.rgl import write
+
+    basis = write.upsampling_basis()
+    grid, w = optics.spectral_weights()
+    rgb = np.stack([np.interp(grid, write.UPSAMPLE_LAMBDA, row) for row in basis]) @ w
+    np.testing.assert_allclose(rgb, np.eye(3), atol=1e-12)
+
+
+@pytest.mark.parametrize("name, median, l1", [("ggx-cu", 0.01, 0.02), ("ggx-cu-spectral", 0.01, 0.03),
+                                              ("ggx-al-aniso", 0.01, 0.04)])
+def test_written_file_reads_back_as_its_source(written, name, median, l1):
+    """Read back, the file is the source within the format's interpolation error (here at
+    reduced resolutions): median relative error of the lit pairs and relative L1."""
+    spec = WRITE_SOURCES[name]
+    src = models.from_spec(spec)
+    b = RGLBRDF(written(name), wavelengths=spec.get("wavelengths"))
+    assert b.isotropic == src.isotropic and b.channels == src.channels and b.jacobian
+    l, v = random_pairs(20000, 11, max_theta=75.0)
+    f, g = b.eval(l, v), src.eval(l, v)
+    lit = g[:, 1] > 0.02 * g[:, 1].max()
+    assert np.median(np.abs(f[lit] - g[lit]) / g[lit]) < median
+    assert np.abs(f - g).sum() / np.abs(g).sum() < l1
+
+
+@pytest.mark.parametrize("name", list(WRITE_SOURCES))
+def test_written_file_is_what_the_reference_reads(written, name):
+    assert_equals_reference(written(name), 40, 12)
+
+
+@pytest.mark.parametrize("name, theta", [("ggx-cu", 40.0), ("ggx-al-aniso", 65.0)])
+def test_written_file_sampler_chi2(written, name, theta):
+    b = RGLBRDF(written(name))
+    r = chi2_test(b, direction(np.radians(theta), np.radians(20.0)), 100_000, res=(30, 30), seed=int(theta))
+    assert r.passed(sidak(0.01, 2)), r.report(sidak(0.01, 2))
+
+
+def test_rgb_file_holds_the_source_rgb(written):
+    spectral, rgb = RGLBRDF(written("ggx-cu")), RGLBRDF(written("ggx-cu", spectral=False))
+    assert not rgb.spectral and "wavelengths" not in tensor.read_header(written("ggx-cu", spectral=False))
+    l, v = random_pairs(2000, 13)
+    a, b = rgb.eval(l, v), spectral.eval(l, v)
+    # the same RGB: through the upsampling and back, up to float32 and the clamp at 0
+    assert np.abs(a - b).sum() / np.abs(a).sum() < 1e-3
+
+
+def test_mitsuba_loads_written_files(written):
+    mi = _mitsuba("scalar_spectral")
+    wl = [450.0, 550.0, 650.0, 750.0]
+    for name in WRITE_SOURCES:
+        path = written(name)
+        plugin = mi.load_dict({"type": "measured", "filename": os.fspath(path)})
+        ours = RGLBRDF(path, wavelengths=wl)
+        ctx, si = mi.BSDFContext(), mi.SurfaceInteraction3f()
+        si.wavelengths = wl
+        l, v = random_pairs(50, 14, max_theta=85.0)
+        f = ours.eval(l, v)
+        for j in range(len(v)):
+            si.wi = mi.Vector3f(*v[j])
+            got = np.array(plugin.eval(ctx, si, mi.Vector3f(*l[j])))
+            np.testing.assert_allclose(got, f[j] * l[j, 2], rtol=2e-3, atol=1e-5 * max(f[j].max(), 1e-3))
+    mi = _mitsuba("scalar_rgb")
+    assert mi.load_dict({"type": "measured", "filename": os.fspath(written("ggx-cu", spectral=False))}) is not None

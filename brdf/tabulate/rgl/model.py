@@ -183,20 +183,27 @@ def read(path) -> tuple[dict, bool, int]:
     return arrays, spectral, _reduction(path, arrays["phi_i"])
 
 
+def rgb_weights(lam) -> np.ndarray:
+    """(L, 3): linear sRGB of a spectrum sampled at the wavelengths ``lam`` (nm, increasing),
+    interpolated linearly onto the 1 nm grid of :func:`brdf.models.optics.spectral_weights`
+    (end values held) and reduced there."""
+    from brdf.models import optics
+
+    grid, w = optics.spectral_weights()
+    lam = np.asarray(lam, dtype=np.float64)
+    return np.stack([np.interp(grid, lam, e) for e in np.eye(lam.size)]) @ w
+
+
 def _channel_weights(path, arrays: dict, spectral: bool, wavelengths) -> tuple[np.ndarray, list | None]:
     """(M (L, C), the output wavelengths or None): channel c = sum_j M[j, c] spectrum_j."""
     if not spectral:
         if wavelengths is not None:
             raise ValueError(f"rgl.wavelengths: {os.fspath(path)} is an RGB file (field 'rgb'), it has no spectra")
         return np.eye(3), None
-    from brdf.models import optics
-
     lam = arrays["wavelengths"].astype(np.float64)
     eye = np.eye(lam.size)
     if wavelengths is None:
-        grid, w = optics.spectral_weights()
-        interp = np.stack([np.interp(grid, lam, e) for e in eye])  # (L, K): file -> 1 nm grid
-        return interp @ w, None
+        return rgb_weights(lam), None
     wl = np.atleast_1d(np.asarray(wavelengths, dtype=np.float64))
     outside = (wl < lam[0]) | (wl > lam[-1])
     if np.any(outside):
