@@ -476,3 +476,6 @@ def add_commands(sub: argparse._SubParsersAction, resolver: Resolver | None = No
     from .choose import add_command as add_choose
 
     add_choose(sub)
+    from .rgl.command import add_command as add_bake_rgl
+
+    add_bake_rgl(sub)
