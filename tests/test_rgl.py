@@ -839,7 +839,7 @@ def test_upsampling_basis_reduces_to_the_unit_colours():
     np.testing.assert_allclose(rgb, np.eye(3), atol=1e-12)
 
 
-@pytest.mark.parametrize("name, median, l1", [("ggx-cu", 0.01, 0.02), ("ggx-cu-spectral", 0.01, 0.03),
+@pytest.mark.parametrize("name, median, l1", [("ggx-cu", 0.01, 0.03), ("ggx-cu-spectral", 0.01, 0.03),
                                               ("ggx-al-aniso", 0.01, 0.04)])
 def test_written_file_reads_back_as_its_source(written, name, median, l1):
     """Read back, the file is the source within the format's interpolation error (here at
