@@ -109,7 +109,7 @@ SYMMETRIES = ("general", "orthotropic")
 #: the phi_h period P of each symmetry
 PHI_H_RANGE = {"general": 2 * np.pi, "orthotropic": np.pi / 2}
 #: the default grid (n_theta_h, n_phi_h, n_theta_d, n_phi_d) with the orthotropic fold:
-#: anisotropic GGX (alpha_u 0.1, alpha_v 0.4, Cu) within E 1 % in 46 MiB float32 RGB
+#: anisotropic GGX (alpha_u 0.1, alpha_v 0.4, Cu) within E 1 % (0.49 %) in 57 MiB float32 RGB
 #: (docs/anisotropic-tables.md)
 DEFAULT_SHAPE = (90, 24, 48, 48)
 DEFAULT_SYMMETRY = "orthotropic"
