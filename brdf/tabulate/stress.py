@@ -673,6 +673,12 @@ REPRESENTATIONS = {
         ("sharp", {"model": "table", "shape": [8, 8, 16], "source": {"model": "microfacet", "alpha": 1e-4,
                                                                      "eta": 1.0, "k": 0.0}}),
         ("chrome", {"model": "table", "shape": TABLE_SHAPE, "source": {"model": "nbrdf", "material": "chrome"}}),
+        # the anisotropic (4D) table, both folds and both lookups
+        ("4d-ggx-aniso", {"model": "table", "shape": [16, 8, 16, 32], "symmetry": "orthotropic",
+                          "source": {"model": "microfacet", "alpha_u": 0.1, "alpha_v": 0.4, "ior": "Cu"}}),
+        ("4d-ward-general-nearest", {"model": "table", "shape": [8, 8, 8, 16], "symmetry": "general",
+                                     "interpolation": "nearest", "source": {"model": "ward", "alpha_x": 0.05,
+                                                                            "alpha_y": 0.3}}),
     ),
     "nbrdf": tuple((x, {"model": "nbrdf", "material": x}) for x in NBRDF_MATERIALS),
     # the shipped chrome fit exported to ONNX (the path is replaced by a temporary file)
