@@ -133,7 +133,8 @@ def sample_directions(wo, u, SN, SG, VN, FC, T, M, GV, GP, CS, n_po, ortho, eps)
 
     u[:, 0] below eps takes the cosine lobe; above it, rescaled, it chooses the theta_o
     row (s1 with probability t), then the phi_o column (k1 with probability tq). The pdf
-    is the mixture's, evaluated at the returned direction as :func:`pdf_directions` does.
+    is the mixture's at the sampled point of the grid (what :func:`pdf_directions` gives at
+    the returned direction, to rounding), or from the direction for a cosine sample.
     Invalid ``wo`` (not finite, zero, at or below the horizon) or ``u`` (not finite) and
     failed samples (wi at or below the horizon) give wi = +z, pdf 0.
     """
@@ -156,8 +157,11 @@ def sample_directions(wo, u, SN, SG, VN, FC, T, M, GV, GP, CS, n_po, ortho, eps)
         oy *= sy
         s0, s1, t = _slice(oz, SN, SG)
         k0, k1, tq = _column(ox, oy, n_po, ortho)
-        if u0 < eps:
+        grid = u0 >= eps
+        if not grid:
             ix, iy, iz = _cosine_direction(u1, u2)
+            i = j = 0
+            tv = tp = 0.0
         else:
             x = (u0 - eps) * inv_grid
             if x < t:
@@ -173,7 +177,16 @@ def sample_directions(wo, u, SN, SG, VN, FC, T, M, GV, GP, CS, n_po, ortho, eps)
         ix, iy, iz, up = _unit(ix, iy, iz)
         if not up:
             continue
-        p = _mixture_pdf(ix, iy, iz, ox, oy, oz, s0, s1, t, k0, k1, tq, n_po, VN, FC, eps)
+        if grid:
+            # the density at the sampled point of the grid, as _mixture_pdf computes it
+            # from wi (equal to rounding: the bilinear density is continuous)
+            g = _node_density(FC, s0, s1, t, k0, k1, tq, n_po, i, j, tv, tp)
+            hx = ix + ox
+            hy = iy + oy
+            hz = iz + oz
+            p = (1.0 - eps) * 0.5 * g / math.sqrt(hx * hx + hy * hy + hz * hz) + eps * iz * INV_PI
+        else:
+            p = _mixture_pdf(ix, iy, iz, ox, oy, oz, s0, s1, t, k0, k1, tq, n_po, VN, FC, eps)
         if not (p > 0.0 and math.isfinite(p)):
             continue
         wi[q, 0] = ix * sx
