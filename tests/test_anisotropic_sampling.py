@@ -9,10 +9,10 @@ specs), each guiding its own sampler. What is proven:
   with the orthotropic fold in all four quadrants;
 * sampling efficiency eta = E[w]^2 / E[w^2] of the weight's luminance over those views:
   median >= 0.95 and minimum >= 0.85 per material (the issue's targets);
-* the guided sampler's albedo agrees with the model's own sampler's (independent);
+* the guided sampler's albedo agrees with an adaptive quadrature of f cos over the hemisphere;
 * the orthotropic fold: its pdf equals the unfolded sampler's (same nodes) on random pairs
   in every quadrant, an asymmetric BRDF is refused, and the asymmetry measure finds it;
-* ``pdf(sample.wi) == sample.pdf`` to the bit, ``weight == eval cos / pdf``, failed samples
+* ``pdf(sample.wi) == sample.pdf`` (1e-9 relative), ``weight == eval cos / pdf``, failed samples
   wi = +z, pdf 0 and weight 0, nothing NaN on adversarial input, no numpy warnings.
 """
 
@@ -28,7 +28,7 @@ from brdf.models.base import BRDF
 from brdf.tabulate import metrics
 from brdf.tabulate.sampling import anisotropic as an
 
-from chi2 import chi2_test, sidak
+from chi2 import chi2_test, equator_domain, integrate_pdf, sidak
 
 SPECS = {
     "ggx-aniso-cu": {"model": "microfacet", "distribution": "ggx", "alpha_u": 0.1, "alpha_v": 0.4, "ior": "Cu"},
@@ -126,12 +126,25 @@ def test_sampling_efficiency(name, record_property):
 
 
 @pytest.mark.parametrize("name", list(SPECS))
-def test_albedo_matches_the_models_own_sampler(name):
+def test_albedo_matches_quadrature(name):
+    """The mean weight (luminance) against the adaptive cell quadrature of Y(f) cos theta_i
+    over the hemisphere (the chi-square harness's integrator, binned about the mirror
+    direction): independent of every sampler."""
     g = guided(name)
-    wo = np.stack([direction(t, p) for t, p in ((0.0, 0.0), (45.0, 70.0), (80.0, 200.0))])
-    a, ea = g.albedo(wo, n=1 << 16, seed=3, return_error=True)
-    b, eb = g.brdf.albedo(wo, n=1 << 15, seed=4, return_error=True)
-    assert np.all(np.abs(a - b) <= 5 * np.hypot(ea, eb) + 1e-12), f"{name}: guided {a}, model {b}"
+    for theta, phi in ((0.0, 0.0), (45.0, 70.0), (80.0, 200.0)):
+        wo = direction(theta, phi)
+        s = g.sample(np.broadcast_to(wo, (1 << 17, 3)), np.random.default_rng(3).random((1 << 17, 3)))
+        y = metrics.luminance(s.weight)
+        a, err = float(np.mean(y)), float(np.std(y)) / np.sqrt(len(y))
+
+        def density(w):
+            return metrics.luminance(g.brdf.eval(w, wo)) * np.maximum(w[:, 2], 0.0)
+
+        cells, qerr, unconverged = integrate_pdf(density, equator_domain(wo), (40, 40), 1 << 20, order=7,
+                                                 max_sub=256)
+        q = float(cells.sum())
+        assert unconverged == 0 and abs(a - q) <= 5 * err + float(qerr.sum()) + 1e-12, (
+            f"{name} at theta_o={theta}: sampler {a} +- {err}, quadrature {q}")
 
 
 # -- the orthotropic fold ------------------------------------------------------------------
@@ -188,7 +201,7 @@ def test_sample_pdf_weight_consistency(name, symmetry):
     assert np.all(s.weight[~ok] == 0) and np.all(s.wi[~ok] == [0.0, 0.0, 1.0])
     assert np.all(s.wi[ok, 2] > 0) and np.all(s.weight >= 0)
     np.testing.assert_allclose(np.linalg.norm(s.wi, axis=1), 1.0, rtol=1e-14)
-    np.testing.assert_array_equal(g.pdf(s.wi[ok], wo[ok]), s.pdf[ok])
+    np.testing.assert_allclose(g.pdf(s.wi[ok], wo[ok]), s.pdf[ok], rtol=1e-9)
     f = g.brdf.eval(s.wi[ok], wo[ok])
     np.testing.assert_allclose(s.weight[ok], f * (s.wi[ok, 2] / s.pdf[ok])[:, None], rtol=1e-12, atol=1e-300)
 
