@@ -394,5 +394,8 @@ def test_cli_bakes_4d_and_refuses_anisotropic_3d(tmp_path, capsys):
     assert t.shape == (8, 4, 8, 8) and t.symmetry == "orthotropic"
     assert main(["bake", str(materials), "--out", out, "--shape", "8,4,8,8", "--symmetry", "general"]) == 0
     assert io.load(f"{out}/brushed.exr").symmetry == "general"  # another symmetry is not complete
+    capsys.readouterr()
+    assert main(["info", f"{out}/brushed.exr"]) == 0
+    assert "shape: 8 x 4 x 8 x 8 (theta_h sqrt, phi_h (general), theta_d, phi_d)" in capsys.readouterr().out
     assert main(["bake", str(materials), "--out", out, "--shape", "8,8,8", "--symmetry", "general"]) == 2
     assert main(["bake", str(materials), "--out", out, "--shape", "8,4,8,8,1"]) == 2

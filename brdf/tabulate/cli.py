@@ -396,13 +396,14 @@ def run_info(args) -> int:
         table = load(args.file)
     except (OSError, ValueError) as e:
         raise UsageError(str(e)) from None
-    nh, nd, npd = table.shape
+    axes = (f"theta_h {table.theta_h}, phi_h ({table.symmetry}), theta_d, phi_d" if len(table.shape) == 4
+            else f"theta_h {table.theta_h}, theta_d, phi_d")
     names = exr.channel_names(table)
     measured = table.measured
     lines = [
         f"file: {args.file}",
         f"format: {'MERL .binary' if args.file.lower().endswith('.binary') else 'EXR table'}",
-        f"shape: {nh} x {nd} x {npd} (theta_h {table.theta_h}, theta_d, phi_d)",
+        f"shape: {' x '.join(map(str, table.shape))} ({axes})",
         f"channels: {', '.join(names)}",
         f"source: {table.source_json()}",
     ]

@@ -115,9 +115,12 @@ def _accumulate(h0, h1, th, d0, d1, td, g0, g1, tg, m0, m1, p0, p1, tp, q0, q1, 
                 packed, out, row, c0, nch, wcol, missing):
     """sum w c f / sum w c over the 16 neighbours for channels c0 .. c0 + nch - 1 of
     ``out[row]``, the bin weight c read from column ``wcol`` of ``packed``."""
-    for c in range(c0, c0 + nch):
-        out[row, c] = 0.0
-    wsum = 0.0
+    # channels and weight sum in local accumulators (RGB unrolled: the common layout)
+    a0 = a1 = a2 = wsum = 0.0
+    rgb = nch == 3
+    if not rgb:
+        for c in range(c0, c0 + nch):
+            out[row, c] = 0.0
     for a in range(2):
         ih = h1 if a else h0
         wa = th if a else 1.0 - th
@@ -134,9 +137,18 @@ def _accumulate(h0, h1, th, d0, d1, td, g0, g1, tg, m0, m1, p0, p1, tp, q0, q1, 
                 r1 = packed[ih, ig, d1 if e else d0, k1]
                 w0 = w * (1.0 - t)
                 w1 = w * t
-                for c in range(c0, c0 + nch):
-                    out[row, c] += w0 * r0[c] + w1 * r1[c]
+                if rgb:
+                    a0 += w0 * r0[c0] + w1 * r1[c0]
+                    a1 += w0 * r0[c0 + 1] + w1 * r1[c0 + 1]
+                    a2 += w0 * r0[c0 + 2] + w1 * r1[c0 + 2]
+                else:
+                    for c in range(c0, c0 + nch):
+                        out[row, c] += w0 * r0[c] + w1 * r1[c]
                 wsum += w0 * r0[wcol] + w1 * r1[wcol]
+    if rgb:
+        out[row, c0] = a0
+        out[row, c0 + 1] = a1
+        out[row, c0 + 2] = a2
     for c in range(c0, c0 + nch):
         out[row, c] = out[row, c] / wsum if wsum > 0.0 else missing
 
