@@ -12,7 +12,10 @@ phi_h).
 The packed array of the linear lookup is float32 (nh, nph, nd, np, C + 1) or (..., 2C):
 c f per channel, then the bin weight c, exactly as the isotropic table's
 (:meth:`brdf.tabulate.tables.table.HalfAngleTable.interpolation_values`), so that
-f = sum w c f / sum w c over the 16 neighbours with multilinear weights w.
+f = sum w c f / sum w c over the 16 neighbours with multilinear weights w. The linear
+lookup runs in blocks of queries, as the isotropic table's: first the folded coordinates of
+a block, then the blends, with the 8 table rows of a query a few further on prefetched
+(:mod:`brdf.tabulate.tables.prefetch`) so that cache misses overlap.
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from numba import njit, prange
 from brdf.models.kernels.halfdiff import to_halfdiff
 
 from .lookup import HALF_PI, _clamped, _index_coords, _unit
+from .prefetch import prefetch
 
 TWO_PI = 2.0 * math.pi
 
@@ -184,13 +188,24 @@ def _one(theta_h, phi_h, theta_d, phi_d, values, packed, sqrt_map, orthotropic, 
     _blend4(uh, phi_h / period * nph - 0.5, ud, up, packed, orthotropic, out, row, missing)
 
 
-@njit(parallel=True, cache=True, nogil=True)
 def eval_directions(wi, wo, values, packed, sqrt_map, orthotropic, nearest):
     """f for each pair of (raw, unnormalised) directions; (N, C).
 
     ``wi`` and ``wo`` are (Ni, 3) and (No, 3) with Ni = No or one of them 1 (broadcast).
     Invalid or below-horizon pairs give 0. ``nearest`` reads ``values`` (nh, nph, nd, np,
-    C), else the weighted multilinear lookup reads ``packed``."""
+    C), else the weighted multilinear lookup reads ``packed`` (:func:`_eval_linear`)."""
+    if nearest:
+        return _eval_nearest(wi, wo, values, sqrt_map, orthotropic)
+    n = wo.shape[0] if wi.shape[0] == 1 else wi.shape[0]
+    if wi.shape[0] != n:  # the blocked pass reads both sides row by row
+        wi = np.repeat(wi, n, axis=0)
+    if wo.shape[0] != n:
+        wo = np.repeat(wo, n, axis=0)
+    return _eval_linear(wi, wo, packed, sqrt_map, orthotropic, values.shape[4])
+
+
+@njit(parallel=True, cache=True, nogil=True)
+def _eval_nearest(wi, wo, values, sqrt_map, orthotropic):
     n = wo.shape[0] if wi.shape[0] == 1 else wi.shape[0]
     out = np.zeros((n, values.shape[4]))
     step_i = 1 if wi.shape[0] > 1 else 0  # a one-row side broadcasts
@@ -200,7 +215,68 @@ def eval_directions(wi, wo, values, packed, sqrt_map, orthotropic, nearest):
         ox, oy, oz, oko = _unit(wo[q * step_o, 0], wo[q * step_o, 1], wo[q * step_o, 2])
         if oki and oko:
             theta_h, phi_h, theta_d, phi_d = to_halfdiff(ix, iy, iz, ox, oy, oz)
-            _one(theta_h, phi_h, theta_d, phi_d, values, packed, sqrt_map, orthotropic, nearest, out, q, 0.0)
+            _one(theta_h, phi_h, theta_d, phi_d, values, values, sqrt_map, orthotropic, True, out, q, 0.0)
+    return out
+
+
+#: queries per block of the linear lookup, and how many queries ahead the blend pass
+#: prefetches a query's table rows (as the isotropic table's lookup)
+BLOCK = 256
+PREFETCH_AHEAD = 8
+
+
+@njit(cache=True, inline="always")
+def _prefetch_query(c, j, flat, nph, npd):
+    """Prefetch the 8 (theta_h, phi_h, theta_d) rows that query j of a block blends from
+    (at its lower phi_d bin, mirrored for a slab across a mirror edge; ``flat`` is the
+    packed array with theta_h and phi_h merged into one axis)."""
+    h0, h1, _t = _clamped(c[0, j], flat.shape[0] // nph)
+    g0, g1, _tg, m0, m1 = _phi_h_pair(c[1, j], nph, c[5, j] != 0.0)
+    d0, d1, _td = _clamped(c[2, j], flat.shape[1])
+    k = min(max(int(c[3, j]), 0), npd - 1)
+    km = min(max(int(npd - 1.0 - c[3, j]), 0), npd - 1)
+    for a in range(2):
+        ih = h1 if a else h0
+        for b in range(2):
+            row = ih * nph + (g1 if b else g0)
+            kk = km if (m1 if b else m0) else k
+            prefetch(flat, row, d0, kk)
+            prefetch(flat, row, d1, kk)
+
+
+@njit(parallel=True, cache=True, nogil=True)
+def _eval_linear(wi, wo, packed, sqrt_map, orthotropic, channels):
+    """Blocks of queries in parallel, each in two passes: the folded index coordinates of
+    every query, then the blends (:func:`_blend4`), with the table rows of the query
+    ``PREFETCH_AHEAD`` further on prefetched so that cache misses overlap. ``wi`` and
+    ``wo`` have the same rows."""
+    n = wi.shape[0]
+    nh, nph, nd, npd, n2 = packed.shape
+    flat = packed.reshape((nh * nph, nd, npd, n2))
+    period = HALF_PI if orthotropic else TWO_PI
+    out = np.zeros((n, channels))
+    for blk in prange((n + BLOCK - 1) // BLOCK):
+        start = blk * BLOCK
+        m = min(n, start + BLOCK) - start
+        c = np.zeros((6, BLOCK))
+        for j in range(m):
+            q = start + j
+            ix, iy, iz, oki = _unit(wi[q, 0], wi[q, 1], wi[q, 2])
+            ox, oy, oz, oko = _unit(wo[q, 0], wo[q, 1], wo[q, 2])
+            if oki and oko:
+                theta_h, phi_h, theta_d, phi_d = to_halfdiff(ix, iy, iz, ox, oy, oz)
+                phi_h, phi_d = fold(phi_h, phi_d, orthotropic)
+                c[0, j], c[2, j], c[3, j] = _index_coords(theta_h, theta_d, phi_d, nh, nd, npd, sqrt_map)
+                c[1, j] = phi_h / period * nph - 0.5
+                c[4, j] = 1.0
+            c[5, j] = 1.0 if orthotropic else 0.0
+        for j in range(min(PREFETCH_AHEAD, m)):
+            _prefetch_query(c, j, flat, nph, npd)
+        for j in range(m):
+            if j + PREFETCH_AHEAD < m:
+                _prefetch_query(c, j + PREFETCH_AHEAD, flat, nph, npd)
+            if c[4, j] != 0.0:
+                _blend4(c[0, j], c[1, j], c[2, j], c[3, j], packed, orthotropic, out, start + j, 0.0)
     return out
 
 
