@@ -4,8 +4,9 @@ For anisotropic GGX (alpha_u 0.1, alpha_v 0.4, copper), a brushed Ward and an
 Ashikhmin-Shirley satin, bake the orthotropic 4D table (:mod:`brdf.tabulate.tables.table4d`)
 at several shapes and measure E (:func:`brdf.tabulate.metrics.projected_rmse`, 2^20 pairs,
 seed 7, a set independent of the bake's own) of its linear lookup against the exact model,
-with the table's bytes as float32 RGB and the bake's wall time. Then the eval rate of the
-default shape's linear lookup (2^22 random pairs, best of 3, numba's threads as set).
+with the table's bytes as float32 RGB and the bake's wall time (after a small bake that
+compiles the kernels). Then the eval rate of the default shape's linear lookup (2^22 random
+pairs, best of 3, numba's threads as set) beside that of an isotropic MERL-grid table.
 
     python tools/anisotropic_report.py [--out docs/anisotropic-tables.md] [--shapes A,B,C,D;...]
 """
@@ -40,6 +41,7 @@ RATE_PAIRS = 1 << 22
 
 def measure(spec: dict, shape) -> dict:
     source = models.from_spec(spec)
+    bake(source, shape=(4, 2, 4, 4), symmetry="orthotropic", error_pairs=0)  # compiled before timing
     start = time.perf_counter()
     table = bake(source, shape=shape, symmetry="orthotropic", error_pairs=0)
     seconds = time.perf_counter() - start
@@ -48,9 +50,7 @@ def measure(spec: dict, shape) -> dict:
             "E": e, "bake_s": seconds}
 
 
-def eval_rate(spec: dict) -> float:
-    table = bake(models.from_spec(spec), shape=DEFAULT_SHAPE, symmetry="orthotropic", error_pairs=0)
-    wi, wo = metrics.random_pairs(RATE_PAIRS, seed=1)
+def _rate(table, wi, wo) -> float:
     table.eval(wi[:1024], wo[:1024])  # compiled and packed before timing
     best = float("inf")
     for _ in range(3):
@@ -60,7 +60,19 @@ def eval_rate(spec: dict) -> float:
     return RATE_PAIRS / best
 
 
-def markdown(rows: dict, rate: float) -> str:
+def eval_rates(spec: dict) -> tuple[float, float]:
+    """Linear eval rates of the default 4D table of ``spec`` and, as the baseline measured
+    in the same run, of the isotropic MERL-grid table of the same roughness (alpha 0.1)."""
+    from brdf.tabulate.tables.bake import bake as bake3
+
+    four = bake(models.from_spec(spec), shape=DEFAULT_SHAPE, symmetry="orthotropic", error_pairs=0)
+    iso = {k: v for k, v in spec.items() if k not in ("alpha_u", "alpha_v")}
+    three = bake3(models.from_spec({**iso, "alpha": spec["alpha_u"]}), error_pairs=0)
+    wi, wo = metrics.random_pairs(RATE_PAIRS, seed=1)
+    return _rate(four, wi, wo), _rate(three, wi, wo)
+
+
+def markdown(rows: dict, rate: float, rate3: float) -> str:
     lines = [
         "# Anisotropic (4D) tables: error per shape",
         "",
@@ -79,7 +91,8 @@ def markdown(rows: dict, rate: float) -> str:
             lines.append(f"| {name} | {', '.join(map(str, r['shape']))} | {r['mib']:.1f} | "
                          f"{100 * r['E']:.3f} % | {r['bake_s']:.1f} |")
     lines += ["", f"Linear eval of the default shape (GGX): {rate / 1e6:.2f} M pairs/s with "
-              f"{numba.get_num_threads()} threads (2^22 random pairs, best of 3).", ""]
+              f"{numba.get_num_threads()} threads (2^22 random pairs, best of 3); in the same run the "
+              f"isotropic 90 x 90 x 180 table of GGX alpha 0.1: {rate3 / 1e6:.2f} M pairs/s.", ""]
     return "\n".join(lines)
 
 
@@ -96,9 +109,9 @@ def main(argv=None) -> int:
             r = measure(spec, shape)
             rows[name].append(r)
             print(f"{name} {shape}: E {100 * r['E']:.3f} % {r['mib']:.1f} MiB {r['bake_s']:.1f} s", file=sys.stderr)
-    rate = eval_rate(MATERIALS["GGX Cu (alpha_u 0.1, alpha_v 0.4)"])
-    print(f"eval rate {rate / 1e6:.2f} M/s", file=sys.stderr)
-    write_text_atomically(args.out, markdown(rows, rate))
+    rate, rate3 = eval_rates(MATERIALS["GGX Cu (alpha_u 0.1, alpha_v 0.4)"])
+    print(f"eval rate {rate / 1e6:.2f} M/s (3D {rate3 / 1e6:.2f})", file=sys.stderr)
+    write_text_atomically(args.out, markdown(rows, rate, rate3))
     return 0
 
 
