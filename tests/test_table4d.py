@@ -251,8 +251,12 @@ def test_per_channel_weights_and_the_brdf_contract():
     bad = np.array([[0, 0, -1.0], [np.nan, 0, 1], [0, 0, 0]])
     assert np.all(table.eval(bad, np.array([[0, 0, 1.0]])) == 0)
     assert table.eval(wi[:1], wo).shape == (200, 3)  # a one-row side broadcasts
-    s = table.sample(wo, rng.random((200, 3)))  # the base class's cosine sampler until a 4D sampler lands
-    np.testing.assert_allclose(s.pdf, s.wi[:, 2] / np.pi, rtol=1e-12)
+    s = table.sample(wo, rng.random((200, 3)))  # the table's own sampler
+    ok = s.pdf > 0  # a half vector may reflect wo below the horizon: a failed sample
+    assert ok.mean() > 0.9 and np.all(s.weight[~ok] == 0)
+    np.testing.assert_allclose(table.pdf(s.wi[ok], wo[ok]), s.pdf[ok], rtol=1e-8)
+    np.testing.assert_allclose(s.weight[ok], table.eval(s.wi[ok], wo[ok]) * (s.wi[ok, 2] / s.pdf[ok])[:, None],
+                               rtol=1e-9)
 
 
 def test_bins_hold_centre_values_filled_below_horizon_per_slab():
@@ -399,3 +403,29 @@ def test_cli_bakes_4d_and_refuses_anisotropic_3d(tmp_path, capsys):
     assert "shape: 8 x 4 x 8 x 8 (theta_h sqrt, phi_h (general), theta_d, phi_d)" in capsys.readouterr().out
     assert main(["bake", str(materials), "--out", out, "--shape", "8,8,8", "--symmetry", "general"]) == 2
     assert main(["bake", str(materials), "--out", out, "--shape", "8,4,8,8,1"]) == 2
+
+
+# -- sampling ------------------------------------------------------------------------------
+@pytest.mark.parametrize("symmetry", ["orthotropic", "general"])
+@pytest.mark.parametrize("theta, phi", [(30.0, 20.0), (70.0, 135.0)])
+def test_a_4d_table_samples_itself(symmetry, theta, phi):
+    """The table's sample and pdf are its own view-node sampler's (chi-square against its
+    pdf), with pdf(sample) == sample pdf, weight = f cos / pdf, and efficiency near 1."""
+    from chi2 import chi2_test, sidak
+
+    table = models.from_spec({"model": "table", "source": GGX_ANISO, "shape": [32, 8, 16, 24],
+                              "symmetry": symmetry})
+    t, p = math.radians(theta), math.radians(phi)
+    wo = np.array([math.sin(t) * math.cos(p), math.sin(t) * math.sin(p), math.cos(t)])
+    r = chi2_test(table, wo, 100_000, seed=int(theta + phi), order=7, max_sub=256)
+    assert r.passed(sidak(0.01, 4)), r.report(sidak(0.01, 4))
+    rng = np.random.default_rng(3)
+    s = table.sample(np.broadcast_to(wo, (20000, 3)), rng.random((20000, 3)))
+    ok = s.pdf > 0
+    assert ok.mean() > 0.99
+    np.testing.assert_allclose(table.pdf(s.wi[ok], wo), s.pdf[ok], rtol=1e-8)
+    f = table.eval(s.wi[ok], wo)
+    np.testing.assert_allclose(s.weight[ok], f * (s.wi[ok, 2] / s.pdf[ok])[:, None], rtol=1e-9)
+    y = s.weight[ok, 1]
+    assert np.mean(y) ** 2 / np.mean(y * y) > 0.9  # measured 0.97-0.99 at this shape
+    assert table.with_interpolation("nearest").sampling().brdf is not table  # a view guides itself

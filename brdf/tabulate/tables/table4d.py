@@ -84,8 +84,9 @@ the horizon, 0 for a bin not measured, and f = sum w c f / sum w c (see
 
 Known limits
 ------------
-Sampling is the base class's cosine-weighted hemisphere sampling (exact pdf, but not
-proportional to f) until a sampler of the 4D table lands. f is not clamped to conserve
+Sampling follows the table itself: view nodes over (theta_o, phi_o) of piecewise-bilinear
+half-vector densities (:mod:`brdf.tabulate.sampling.anisotropic`, built on the first
+``sample`` or ``pdf``, folded like the table when it is orthotropic). f is not clamped to conserve
 energy (``energy_conserving`` is False). Memory is 4 float32 per RGB bin for the lookup
 (16 bytes) besides the float64 values.
 """
@@ -97,7 +98,7 @@ import time
 
 import numpy as np
 
-from brdf.models.base import BRDF
+from brdf.models.base import BRDF, Sample
 from brdf.models.halfdiff import from_halfdiff
 
 from .. import metrics
@@ -171,8 +172,8 @@ def _owned_values(values) -> np.ndarray:
 
 
 class AnisotropicTable(BRDF):
-    """A BRDF tabulated over (theta_h, phi_h, theta_d, phi_d), sampled with the base class's
-    cosine-weighted hemisphere sampler (no importance sampling of its own yet)."""
+    """A BRDF tabulated over (theta_h, phi_h, theta_d, phi_d), importance-sampled by its own
+    view-node sampler (:mod:`brdf.tabulate.sampling.anisotropic`)."""
 
     name = "table"
     energy_conserving = False
@@ -197,6 +198,7 @@ class AnisotropicTable(BRDF):
         #: the source's isotropy (a 4D table of an isotropic source repeats it over phi_h)
         self.isotropic = bool(isotropic)
         self._lin = None
+        self._guided = None
 
     @property
     def shape(self) -> tuple[int, int, int, int]:
@@ -234,6 +236,24 @@ class AnisotropicTable(BRDF):
             packed[..., self.channels:] = w[..., :1] if shared else w
             self._lin = packed
         return self._lin
+
+    def sampling(self):
+        """The table guiding its own sampler (a
+        :class:`brdf.tabulate.sampling.anisotropic.GuidedBRDF`), built on first use (again
+        for a view with another interpolation, whose copied attributes guide the other)."""
+        if self._guided is None or self._guided.brdf is not self:
+            from ..sampling.anisotropic import GuidedBRDF, build
+
+            self._guided = GuidedBRDF(self, build(self, symmetry=self.symmetry))
+        return self._guided
+
+    def pdf(self, wi, wo) -> np.ndarray:
+        """The density of :meth:`sample` in solid angle, (N,)."""
+        return self.sampling().pdf(wi, wo)
+
+    def sample(self, wo, u) -> Sample:
+        """wi drawn from the table's sampler, with its pdf and weight f cos theta_i / pdf."""
+        return self.sampling().sample(wo, u)
 
     def source_json(self) -> str:
         return json.dumps(self.source, sort_keys=True)
