@@ -170,6 +170,107 @@ def test_the_brdf_command_takes_catalog_ids(tmp_path):
     assert tabulate.load(os.path.join(out, "chrome.exr")).source["model"] == "nbrdf"
 
 
+# -- --format rgl ---------------------------------------------------------------------------
+#: reduced resolutions of the RGL writer (those of tests/test_rgl.py's round trip, whose errors
+#: docs/rgl-format.md states): the defaults take seconds per file
+RGL_RES = dict(theta_i=6, ndf_res=48, vndf_res=32, res=16)
+RGL_SOURCES = [
+    {"id": "ggx-al-aniso", "spec": {"model": "microfacet", "distribution": "ggx", "alpha_u": 0.2,
+                                    "alpha_v": 0.4, "ior": "Al"}},
+    {"id": "broken", "spec": {"model": "lambert", "albedo": 7}},
+]
+
+
+@pytest.fixture
+def rgl_writes(monkeypatch):
+    """The RGL writer at :data:`RGL_RES`; returns the options of each call (one per file)."""
+    from brdf.tabulate.rgl import write
+
+    real, calls = write.tables, []
+
+    def small(brdf, **options):
+        calls.append(options)
+        return real(brdf, **{**options, **RGL_RES})
+
+    monkeypatch.setattr(write, "tables", small)
+    return calls
+
+
+def _pairs(n, seed, max_theta=75.0):
+    """Two (n, 3) arrays of directions, uniform in solid angle below ``max_theta``."""
+    rng = np.random.default_rng(seed)
+
+    def one():
+        z = rng.uniform(np.cos(np.radians(max_theta)), 1.0, n)
+        phi = rng.uniform(-np.pi, np.pi, n)
+        r = np.sqrt(1.0 - z * z)
+        return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
+
+    return one(), one()
+
+
+def _assert_reads_back_as(path, spec, median, l1):
+    """``{"model": "rgl", "path": ...}`` is ``spec`` within the writer's interpolation error at
+    :data:`RGL_RES` (docs/rgl-format.md, "Round trip"): median relative error of the lit pairs
+    and relative L1."""
+    from brdf import models
+
+    got, src = models.from_spec({"model": "rgl", "path": path}), models.from_spec(spec)
+    assert got.isotropic == src.isotropic and got.channels == src.channels
+    l, v = _pairs(20000, 5)
+    f, g = got.eval(l, v), src.eval(l, v)
+    lit = g[:, 1] > 0.02 * g[:, 1].max()
+    assert np.median(np.abs(f[lit] - g[lit]) / g[lit]) < median
+    assert np.abs(f - g).sum() / np.abs(g).sum() < l1
+
+
+def test_rgl_output_reads_back_as_its_source(tmp_path, rgl_writes, capsys):
+    """``--format rgl`` writes ``<id>.bsdf`` per source (a catalog id: GGX alpha 0.25 Al), anisotropic
+    ones included (which a 3D table refuses), spectral; a bad source fails alone."""
+    from brdf.tabulate.rgl import tensor
+
+    path = tmp_path / "m.json"
+    path.write_text(json.dumps(RGL_SOURCES))
+    out = str(tmp_path / "out")
+    assert main(["bake", str(path), "aluminium", "--out", out, "--format", "rgl"]) == 1
+    err = capsys.readouterr().err
+    assert "baked 2, skipped 0 already complete, failed 1" in err and "lambert.albedo" in err
+    assert _outputs(out) == ["aluminium.bsdf", "ggx-al-aniso.bsdf"]
+    assert [c.get("spectral") for c in rgl_writes] == [True] * 2  # "broken" fails in its spec
+    header = tensor.read_header(os.path.join(out, "ggx-al-aniso.bsdf"))
+    assert header["phi_i"].shape == (17,) and "wavelengths" in header and "rgb" in header
+    _assert_reads_back_as(os.path.join(out, "aluminium.bsdf"), _catalog_spec("aluminium"), 0.01, 0.03)
+    _assert_reads_back_as(os.path.join(out, "ggx-al-aniso.bsdf"), RGL_SOURCES[0]["spec"], 0.01, 0.04)
+
+
+def _catalog_spec(material_id):
+    from importlib import resources
+
+    catalog = json.loads(resources.files("brdf.service").joinpath("data/catalog.json").read_text())
+    return next(e["spec"] for e in catalog["materials"] if e["id"] == material_id)
+
+
+def test_rgl_rerun_skips_complete_files(tmp_path, rgl_writes, capsys):
+    """A readable spectral ``.bsdf`` is complete: a rerun skips it, ``--force`` remakes it, a
+    damaged one is made again."""
+    out = str(tmp_path / "out")
+    target = os.path.join(out, "aluminium.bsdf")
+    assert main(["bake", "aluminium", "--out", out, "--format", "rgl"]) == 0
+    before = os.stat(target).st_mtime_ns
+    capsys.readouterr()
+    assert main(["bake", "aluminium", "--out", out, "--format", "rgl"]) == 0
+    assert "baked 0, skipped 1 already complete" in capsys.readouterr().err
+    assert len(rgl_writes) == 1 and os.stat(target).st_mtime_ns == before
+    assert main(["bake", "aluminium", "--out", out, "--format", "rgl", "--force"]) == 0
+    assert "baked 1, skipped 0" in capsys.readouterr().err and len(rgl_writes) == 2
+    with open(target, "r+b") as f:  # truncated: not complete
+        f.truncate(os.path.getsize(target) // 2)
+    assert main(["bake", "aluminium", "--out", out, "--format", "rgl"]) == 0
+    assert "baked 1, skipped 0" in capsys.readouterr().err and len(rgl_writes) == 3
+    assert _outputs(out) == ["aluminium.bsdf"]  # no temporary files left
+    _assert_reads_back_as(target, _catalog_spec("aluminium"), 0.01, 0.03)
+
+
 @pytest.mark.parametrize("argv,match", [
     (["bake", "chrome", "--out", "{out}", "--shape", "12,10"], "--shape"),
     (["bake", "chrome", "--out", "{out}", "--shape", "a,b,c"], "--shape"),
@@ -177,6 +278,10 @@ def test_the_brdf_command_takes_catalog_ids(tmp_path):
     (["bake", "chrome", "--out", "{out}", "--shard", "x"], "--shard"),
     (["bake", "chrome", "--out", "{out}", "--jobs", "0"], "--jobs"),
     (["bake", "chrome", "--out", "{out}", "--format", "merl", "--shape", "12,10,16"], "--format merl"),
+    (["bake", "chrome", "--out", "{out}", "--format", "rgl", "--shape", "12,10,16"], "--format rgl: not with --shape"),
+    (["bake", "chrome", "--out", "{out}", "--format", "rgl", "--max-error", "0.05"], "--format rgl: not with --max-error"),
+    (["bake", "chrome", "--out", "{out}", "--format", "rgl", "--theta-h", "linear"], "--format rgl: not with --theta-h"),
+    (["bake", "chrome", "--out", "{out}", "--format", "rgl", "--symmetry", "general"], "--format rgl: not with --symmetry"),
     (["info", "{out}/missing.exr"], "missing.exr"),
     (["info", "{out}/notes.txt"], "notes.txt"),
 ])

@@ -894,21 +894,3 @@ def test_mitsuba_loads_written_files(written):
     mi = _mitsuba("scalar_rgb")
     assert mi.load_dict({"type": "measured", "filename": os.fspath(written("ggx-cu", spectral=False))}) is not None
 
-
-def test_bake_rgl_command(tmp_path, capsys):
-    from brdf.service.cli import main
-
-    materials = tmp_path / "m.json"
-    materials.write_text('[{"id": "cu", "spec": {"model": "microfacet", "distribution": "ggx", "alpha": 0.4, '
-                         '"ior": "Cu"}}, {"id": "bad", "spec": {"model": "no-such-model"}}]')
-    out = tmp_path / "out"
-    assert main(["bake-rgl", str(materials), "no-such-material", "--out", str(out), "--rgb"]) == 1
-    err = capsys.readouterr().err
-    assert "1 written" in err and "2 failed" in err and "no-such-model" in err and "no-such-material" in err
-    b = RGLBRDF(out / "cu_rgb.bsdf")
-    assert b.isotropic and not b.spectral
-    mtime = os.path.getmtime(out / "cu_rgb.bsdf")
-    assert main(["bake-rgl", str(materials), "--out", str(out), "--rgb"]) == 1  # "bad" fails again
-    assert "1 already complete" in capsys.readouterr().err and os.path.getmtime(out / "cu_rgb.bsdf") == mtime
-    assert main(["bake-rgl", str(materials), "--out", str(materials)]) == 2
-    assert "not a directory" in capsys.readouterr().err

@@ -6,16 +6,18 @@ input exit with status 2 and a one-line message (:class:`UsageError`).
     brdf bake SOURCE... --out DIR [--format exr|merl] [--shape NH,ND,NP | NH,NPH,ND,NP]
               [--symmetry general|orthotropic] [--theta-h sqrt|linear] [--shard I/N] [--jobs N] [--force]
     brdf bake SOURCE... --out DIR --max-error E ...   (adaptive: the grid is searched)
+    brdf bake SOURCE... --out DIR --format rgl        (RGL .bsdf files: the writer's own grid)
     brdf info FILE
     brdf fit SOURCE -o OUT.onnx [--hidden 21,21] [--epochs N] [--samples N] [--seed S]
 
 A SOURCE is a ``.json`` file holding a material ``{"id": ..., "spec": {...}}`` or a list
 of them, a ``.binary`` or ``.exr`` table file (id = its file stem), or a material id
 looked up by the resolvers (:func:`register_resolver`; built in: the shipped neural fits
-of real MERL materials, e.g. ``chrome``). Each output is ``DIR/<id>.exr`` or
-``DIR/<id>.binary``, written atomically (a temporary file renamed into place), so an
-interrupted batch leaves only complete outputs; a rerun skips outputs that are already
-complete (readable, same grid) unless ``--force``. A bad source does not stop the batch:
+of real MERL materials, e.g. ``chrome``). Each output is ``DIR/<id>.exr``,
+``DIR/<id>.binary`` or ``DIR/<id>.bsdf`` (:mod:`brdf.tabulate.rgl.command`), written
+atomically (a temporary file renamed into place), so an interrupted batch leaves only
+complete outputs; a rerun skips outputs that are already complete (readable, same grid)
+unless ``--force``. A bad source does not stop the batch:
 each failure is reported in one line at the end and the exit status is 1.
 ``--shard I/N`` bakes sources I, I+N, I+2N, ... (0 <= I < N) of the expanded list.
 """
@@ -31,7 +33,7 @@ from typing import Callable
 
 import numpy as np
 
-EXTENSIONS = {"exr": ".exr", "merl": ".binary"}
+EXTENSIONS = {"exr": ".exr", "merl": ".binary", "rgl": ".bsdf"}
 
 
 class UsageError(Exception):
@@ -173,6 +175,10 @@ def is_complete(path: str, fmt: str, shape, theta_h: str, max_error=None, symmet
     """Whether ``path`` is already a readable output of the requested grid (or target)."""
     if not os.path.isfile(path):
         return False
+    if fmt == "rgl":
+        from .rgl.command import is_complete as rgl_is_complete
+
+        return rgl_is_complete(path)
     try:
         if fmt == "exr":
             from .tables.exr import read_header
@@ -195,6 +201,13 @@ def is_complete(path: str, fmt: str, shape, theta_h: str, max_error=None, symmet
 def bake_job(job: Job, out_dir: str, fmt: str, shape, theta_h: str, max_error=None, symmetry=None) -> str:
     """Make one output atomically; returns its path."""
     from brdf import models
+
+    if fmt == "rgl":
+        from .rgl.command import bake as rgl_bake
+
+        final = output_path(out_dir, job, fmt)
+        rgl_bake(job, final)
+        return final
 
     from .tables import exr, merl
     from .tables.bake import bake
@@ -239,6 +252,11 @@ def run_bake(args) -> int:
 
     from .tables.table4d import DEFAULT_SHAPE, DEFAULT_SYMMETRY
 
+    if args.format == "rgl":
+        for flag, given in (("--shape", args.shape), ("--max-error", args.max_error),
+                            ("--theta-h", args.theta_h), ("--symmetry", args.symmetry)):
+            if given is not None:
+                raise UsageError(f"--format rgl: not with {flag} (a .bsdf file has the RGL writer's own grid)")
     max_error = parse_max_error(args.max_error, args.shape, args.theta_h, args.format)
     if max_error is not None and args.symmetry is not None:
         raise UsageError("--max-error: not with --symmetry (an adaptive table is isotropic)")
@@ -279,8 +297,8 @@ def run_bake(args) -> int:
                                                               args.format, shape, args.theta_h, max_error, symmetry)]
     skipped = len(jobs) - len(todo)
     work = [(j, args.out, args.format, shape, args.theta_h, max_error, symmetry) for j in todo]
-    if symmetry is None and max_error is None:
-        _refuse_anisotropic(todo)
+    if symmetry is None and max_error is None and args.format != "rgl":
+        _refuse_anisotropic(todo)  # a .bsdf file holds anisotropic sources
     bar = tqdm(total=len(work), desc="bake", unit="table", file=sys.stderr, disable=not work)
     made = 0
     try:
@@ -429,7 +447,7 @@ def add_commands(sub: argparse._SubParsersAction, resolver: Resolver | None = No
     material-id lookup (see :func:`register_resolver`)."""
     if resolver is not None:
         register_resolver(resolver)
-    bake = sub.add_parser("bake", help="bake sources into half-angle tables")
+    bake = sub.add_parser("bake", help="bake sources into half-angle tables (or RGL .bsdf files)")
     bake.add_argument("sources", nargs="+", metavar="SOURCE",
                       help=".json material(s), .binary/.exr table, or material id")
     bake.add_argument("--out", required=True, metavar="DIR", help="output directory")
@@ -477,6 +495,3 @@ def add_commands(sub: argparse._SubParsersAction, resolver: Resolver | None = No
     from .choose import add_command as add_choose
 
     add_choose(sub)
-    from .rgl.command import add_command as add_bake_rgl
-
-    add_bake_rgl(sub)
