@@ -56,7 +56,7 @@ def section(name: str, title: str):
 
 
 #: section modules in report order; a listed module that does not exist yet is skipped
-SECTION_MODULES = ("models", "tables", "sampling", "neural", "service", "tradeoff", "choose")
+SECTION_MODULES = ("models", "tables", "sampling", "neural", "service", "tradeoff", "choose", "anisotropic")
 
 
 def load_sections() -> dict[str, Section]:
