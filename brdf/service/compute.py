@@ -18,7 +18,7 @@ from brdf.models import frame
 from . import codec
 
 #: table export formats: name -> file suffix understood by ``HalfAngleTable.save``
-TABLE_FORMATS = {"exr": ".exr", "merl": ".binary"}
+TABLE_FORMATS = {"exr": ".exr", "merl": ".binary", "rgl": ".bsdf"}
 #: largest table (cells) the table route will bake on request
 MAX_TABLE_CELLS = 90 * 90 * 180 * 4
 #: rows of the warm-up queries of :func:`prepare`: above the models' thresholds for running
@@ -82,18 +82,41 @@ def prepare(brdf, needs) -> float:
     return time.perf_counter() - t0
 
 
-def export_table(brdf, fmt: str, shape: tuple[int, int, int] | None) -> bytes:
-    """The BRDF as a half-angle table file (baked unless it already is one of that shape)."""
+def default_shape_4d() -> tuple[int, int, int, int]:
+    """The shape an anisotropic material is baked at when none is asked."""
+    from brdf.tabulate.tables.table4d import DEFAULT_SHAPE
+
+    return tuple(DEFAULT_SHAPE)
+
+
+def export_table(brdf, fmt: str, shape: tuple[int, ...] | None) -> bytes:
+    """The BRDF as a table file: a half-angle table (baked unless it already is one of that
+    shape; 4D for a 4-entry shape or, without one, for an anisotropic BRDF), or an RGL
+    ``.bsdf`` file (:func:`brdf.tabulate.rgl.write.write`, its own grids)."""
     from brdf import tabulate  # the table layer is only needed here
 
     if fmt not in TABLE_FORMATS:
         raise ValueError(f"format: {fmt!r} is not one of {sorted(TABLE_FORMATS)}")
     if shape is not None and int(np.prod(shape)) > MAX_TABLE_CELLS:
         raise ValueError(f"shape: {list(shape)} has more than {MAX_TABLE_CELLS} cells")
-    table = brdf
-    if not hasattr(brdf, "save") or (shape is not None and tuple(getattr(brdf, "shape", ())[:3]) != tuple(shape)):
-        table = tabulate.bake(brdf, shape=shape) if shape is not None else tabulate.bake(brdf)
     with tempfile.TemporaryDirectory(prefix="brdf-table-") as tmp:
         path = Path(tmp) / f"table{TABLE_FORMATS[fmt]}"
+        if fmt == "rgl":
+            from brdf.tabulate.rgl import write
+
+            write.write(brdf, str(path))
+            return path.read_bytes()
+        if shape is None and not brdf.isotropic and not hasattr(brdf, "save"):
+            shape = default_shape_4d()
+        table = brdf
+        if not hasattr(brdf, "save") or (shape is not None and tuple(getattr(brdf, "shape", ())) != tuple(shape)):
+            if shape is not None and len(shape) == 4:
+                from brdf.tabulate.tables import table4d
+
+                found = table4d.asymmetry(brdf, "orthotropic")
+                mirrored = max(found["mirror x"], found["mirror y"]) <= table4d.MAX_ASYMMETRY
+                table = table4d.bake(brdf, shape=shape, symmetry="orthotropic" if mirrored else "general")
+            else:
+                table = tabulate.bake(brdf, shape=shape) if shape is not None else tabulate.bake(brdf)
         table.save(str(path))
         return path.read_bytes()

@@ -1,7 +1,7 @@
 """Material files sent to ``POST /v1/materials`` (multipart): recognised, checked, stored.
 
-The format is recognised from the content (OpenEXR magic number; MERL header whose
-dimensions match the file length) or, for ONNX fits, which have no magic number, from the
+The format is recognised from the content (OpenEXR magic number; the RGL ``.bsdf`` tensor
+file's identifier; MERL header whose dimensions match the file length) or, for ONNX fits, which have no magic number, from the
 ``.onnx`` suffix of the uploaded name. The file is stored in the data folder's ``files``
 under a name the server makes up (nothing from the request becomes a path).
 
@@ -51,6 +51,8 @@ from pathlib import Path
 from .catalog.store import fsync_folder
 
 EXR_MAGIC = b"\x76\x2f\x31\x01"
+#: the first bytes of an RGL ``.bsdf`` file (a tensor file, :mod:`brdf.tabulate.rgl.tensor`)
+RGL_MAGIC = b"tensor_file\0"
 MERL_HEADER = struct.Struct("<3i")
 #: permissions of an uploaded file (the service's user only)
 FILE_MODE = 0o600
@@ -60,7 +62,7 @@ MAX_NAME = 128
 MAX_CHECKS = 2
 CHECK_WAIT_S = 120.0
 
-_SUFFIX = {"exr": ".exr", "merl": ".binary", "onnx": ".onnx"}
+_SUFFIX = {"exr": ".exr", "merl": ".binary", "onnx": ".onnx", "rgl": ".bsdf"}
 _PART = ".part"
 _QUOTA_LOCK = ".quota.lock"
 _checks = threading.BoundedSemaphore(MAX_CHECKS)
@@ -94,9 +96,12 @@ def display_name(filename: str | None) -> str:
 
 
 def detect_format(data: bytes, filename: str | None) -> str:
-    """``"exr"``, ``"merl"`` or ``"onnx"``; ``ValueError`` naming the upload and what was expected."""
+    """``"exr"``, ``"merl"``, ``"rgl"`` or ``"onnx"``; ``ValueError`` naming the upload and what
+    was expected."""
     if data[:4] == EXR_MAGIC:
         return "exr"
+    if data[:len(RGL_MAGIC)] == RGL_MAGIC:
+        return "rgl"
     if len(data) >= MERL_HEADER.size:
         dims = MERL_HEADER.unpack_from(data)
         if all(0 < d <= 4096 for d in dims) and len(data) == MERL_HEADER.size + 3 * 8 * dims[0] * dims[1] * dims[2]:
@@ -105,13 +110,13 @@ def detect_format(data: bytes, filename: str | None) -> str:
         return "onnx"
     raise ValueError(
         f"{display_name(filename)}: not a recognised material file (expected a MERL .binary whose header "
-        f"matches its length, an OpenEXR table, or an .onnx fit); got {len(data)} bytes"
+        f"matches its length, an OpenEXR table, an RGL .bsdf file, or an .onnx fit); got {len(data)} bytes"
     )
 
 
 def spec_of(path: Path, fmt: str) -> dict:
     """The spec of the material of a stored file."""
-    return {"model": "neural" if fmt == "onnx" else "table", "path": str(path)}
+    return {"model": {"onnx": "neural", "rgl": "rgl"}.get(fmt, "table"), "path": str(path)}
 
 
 def store_checked(data: bytes, fmt: str, name: str, folder: Path, quota_bytes: float, check=None) -> Stored:
