@@ -193,6 +193,9 @@ def rgl_writes(monkeypatch):
         return real(brdf, **{**options, **RGL_RES})
 
     monkeypatch.setattr(write, "tables", small)
+    # one candidate NDF and no refusal at these resolutions: the tests bound the round trip
+    monkeypatch.setattr(write, "NDF_CHOICE_ERROR", 1.0)
+    monkeypatch.setattr(write, "MAX_WRITE_ERROR", 1.0)
     return calls
 
 

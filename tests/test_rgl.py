@@ -810,7 +810,9 @@ WRITE_SOURCES = {
                         "wavelengths": [450.0, 550.0, 650.0, 750.0]},
     "ggx-al-aniso": {"model": "microfacet", "distribution": "ggx", "alpha_u": 0.2, "alpha_v": 0.4, "ior": "Al"},
 }
-WRITE_RES = dict(theta_i=6, ndf_res=48, vndf_res=32, res=16)
+#: max_error: the writer's own E check (2^15 pairs, grazing ones included) is over its default
+#: at these resolutions; the tests below bound the round trip themselves
+WRITE_RES = dict(theta_i=6, ndf_res=48, vndf_res=32, res=16, max_error=1.0)
 
 
 @pytest.fixture(scope="module")
@@ -894,3 +896,31 @@ def test_mitsuba_loads_written_files(written):
     mi = _mitsuba("scalar_rgb")
     assert mi.load_dict({"type": "measured", "filename": os.fspath(written("ggx-cu", spectral=False))}) is not None
 
+
+
+def test_the_writer_chooses_the_ndf_by_measured_error(tmp_path):
+    """Oren-Nayar's retro-reflection peaks at grazing angles, so the power iteration's D
+    parameterises it badly (E of 10^9 % read back); the writer measures that and keeps the
+    uniform D instead. Checked on pairs independent of the writer's own."""
+    from brdf.tabulate import metrics
+    from brdf.tabulate.rgl import write
+
+    spec = {"model": "oren-nayar", "albedo": 0.6, "sigma": 0.3}
+    path = tmp_path / "clay.bsdf"
+    measured = write.write(spec, path)
+    e = metrics.projected_rmse(RGLBRDF(path), models.from_spec(spec), n=1 << 17, seed=99)
+    assert e < 0.03 and measured < 0.03, (e, measured)
+    assert "E " in RGLBRDF(path).description
+
+
+def test_the_writer_refuses_a_source_it_cannot_hold(tmp_path):
+    """A file whose measured E is over the limit is not written and leaves nothing behind
+    (here a limit no file meets; the default, 10 %, refuses e.g. the catalog's plastic-red,
+    docs/rgl-format.md)."""
+    from brdf.tabulate.rgl import write
+
+    spec = {"model": "oren-nayar", "albedo": 0.6, "sigma": 0.3}
+    path = tmp_path / "x.bsdf"
+    with pytest.raises(ValueError, match="over 0.001 %: no file written"):
+        write.write(spec, path, max_error=1e-5)
+    assert not path.exists() and os.listdir(tmp_path) == []

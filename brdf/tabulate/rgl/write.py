@@ -10,7 +10,10 @@ of the gonio-photometer:
    masking G1 = cos / sigma in both directions), so D_{k+1}(w) = f_Y(w, w) sigma_k(w)^2,
    normalised so that int D cos = 1, sigma_0 = cos theta; :data:`NDF_ITERATIONS` steps.
    For a source that is not a microfacet BRDF this is only a parameterization; the
-   ``jacobian`` division below makes f exact at the nodes whatever D is.
+   ``jacobian`` division below makes f exact at the nodes whatever D is, but f between the
+   nodes is only as good as f / D is smooth, so :func:`write` measures the file's error E
+   and, where it is over :data:`NDF_CHOICE_ERROR`, also tries the uniform D (and keeps the
+   better).
 2. **sigma** (projected area) = int D(m) <m, w>+ dm, by quadrature over the NDF's grid.
 3. **VNDF** per view node: <wv, m>+ D(m) / sigma(wv), times 2 pi^2 u_x sin theta_m (the u^2
    Jacobian), on its own u^2 grid (phi_m relative to phi_v in isotropic files).
@@ -42,8 +45,16 @@ from . import tensor
 from .model import rgb_weights
 from .warp import Marginal2D
 
-#: default resolutions: view nodes, NDF / sigma grid, VNDF grid, primary (spectra) grid
-THETA_I, NDF_RES, VNDF_RES, RES = 8, 64, 48, 32
+#: default resolutions: view nodes, NDF / sigma grid, VNDF grid, primary (spectra) grid. The
+#: view nodes are uniform in theta_i: the warps are interpolated linearly between them, and
+#: grazing views (a specular peak near the horizon) need nodes there as much as normal ones
+#: (docs/rgl-format.md: 8 nodes spaced as u^2 left 2-5 % of error at 66-90 degrees)
+THETA_I, NDF_RES, VNDF_RES, RES = 16, 64, 48, 32
+#: E (brdf.tabulate.metrics) above which the writer also tries the uniform NDF, on how many
+#: pairs it measures, and the seed of those pairs
+NDF_CHOICE_ERROR, NDF_CHOICE_PAIRS, NDF_CHOICE_SEED = 0.05, 1 << 15, 7
+#: E above which :func:`write` refuses to write a file (it would misrepresent the source)
+MAX_WRITE_ERROR = 0.10
 #: phi_i nodes of an anisotropic file
 ANISO_PHI = 17
 NDF_ITERATIONS = 4
@@ -75,8 +86,11 @@ def _luminance(values, spectral_weights):
     return np.maximum((values @ spectral_weights) @ _LUMINANCE, 0.0)
 
 
-def _ndf_sigma(brdf, lum_weights, n):
-    """(D (n, n), sigma (n, n)) on the u^2 grid by the power iteration (module docstring)."""
+def _ndf_sigma(brdf, lum_weights, n, ndf: str = "retro"):
+    """(D (n, n), sigma (n, n)) on the u^2 grid: by the power iteration from retro-reflection
+    (``ndf="retro"``, module docstring), or the uniform D = 1 / pi (``"uniform"``: a
+    parameterization for sources far from a microfacet BRDF, e.g. Oren-Nayar, whose
+    retro-reflection peak at grazing angles sends the power iteration's D there)."""
     ux, _, theta, phi = _u_grid(n)
     w = _dirs(theta, phi).reshape(-1, 3)
     w[:, 2] = np.maximum(w[:, 2], 1e-6)  # the last column sits on the horizon
@@ -85,25 +99,37 @@ def _ndf_sigma(brdf, lum_weights, n):
     tw = np.full(n, 1.0 / (n - 1))
     tw[[0, -1]] *= 0.5
     dA = (tw[None, :] * tw[:, None] * 2 * np.pi ** 2 * ux * np.sin(theta)).reshape(-1)
-    retro = _luminance(brdf.eval(w, w), lum_weights)
     cos = w[:, 2]
+
+    def projected_area(d):  # sigma(w) = int D(m) <m, w>+ dm
+        sigma = np.empty_like(cos)
+        for s in range(0, len(w), 512):
+            sigma[s:s + 512] = np.maximum(w[s:s + 512] @ w.T, 0.0) @ (d * dA)
+        return np.maximum(sigma, 1e-6)
+
+    if ndf == "uniform":
+        d = np.full_like(cos, 1.0 / np.pi)
+        d = d / float(np.sum(d * cos * dA))  # int D cos = 1 on the grid's quadrature
+        return d.reshape(n, n), projected_area(d).reshape(n, n)
+    retro = _luminance(brdf.eval(w, w), lum_weights)
     sigma = cos.copy()
     d = None
     for _ in range(NDF_ITERATIONS):
         d = retro * sigma ** 2
         d = d / max(float(np.sum(d * cos * dA)), 1e-300)
-        sigma = np.empty_like(cos)
-        for s in range(0, len(w), 512):  # sigma(w) = int D(m) <m, w>+ dm
-            sigma[s:s + 512] = np.maximum(w[s:s + 512] @ w.T, 0.0) @ (d * dA)
-        sigma = np.maximum(sigma, 1e-6)
+        sigma = projected_area(d)
     return d.reshape(n, n), sigma.reshape(n, n)
 
 
-def tables(brdf, theta_i=THETA_I, ndf_res=NDF_RES, vndf_res=VNDF_RES, res=RES, spectral=True) -> dict:
+def tables(brdf, theta_i=THETA_I, ndf_res=NDF_RES, vndf_res=VNDF_RES, res=RES, spectral=True,
+           ndf: str = "retro") -> dict:
     """The fields of the ``.bsdf`` file of ``brdf`` (see the module docstring): a spectral
     file (``wavelengths``, ``spectra`` and ``rgb``, for Mitsuba's spectral variants and pbrt),
     or with ``spectral=False`` an RGB file (``rgb`` only, for Mitsuba's RGB variants, which
-    refuse files with ``wavelengths``)."""
+    refuse files with ``wavelengths``). ``ndf``: "retro" (the power iteration) or "uniform"
+    (:func:`_ndf_sigma`)."""
+    if ndf not in ("retro", "uniform"):
+        raise ValueError(f"rgl: ndf {ndf!r} is not 'retro' or 'uniform'")
     spec = getattr(brdf, "spec", None) or {}
     wavelengths = spec.get("wavelengths")
     if wavelengths is not None:
@@ -118,8 +144,8 @@ def tables(brdf, theta_i=THETA_I, ndf_res=NDF_RES, vndf_res=VNDF_RES, res=RES, s
         to_spectrum = upsampling_basis()
     iso = bool(getattr(brdf, "isotropic", True))
     phi_i = np.array([0.0]) if iso else np.linspace(-np.pi, np.pi, ANISO_PHI)
-    theta_nodes = np.linspace(0, 1, theta_i) ** 2 * (np.pi / 2) * 0.999
-    ndf, sigma = _ndf_sigma(brdf, to_rgb, ndf_res)
+    theta_nodes = np.linspace(0, 1, theta_i) * (np.pi / 2) * 0.999
+    ndf, sigma = _ndf_sigma(brdf, to_rgb, ndf_res, ndf)
     ndf32, sigma32 = ndf.astype(np.float32), sigma.astype(np.float32)
     d_interp = Marginal2D(ndf32[None, None], normalize=False)
     s_interp = Marginal2D(sigma32[None, None], normalize=False)
@@ -169,11 +195,51 @@ def tables(brdf, theta_i=THETA_I, ndf_res=NDF_RES, vndf_res=VNDF_RES, res=RES, s
     return out
 
 
-def write(brdf, path, **options) -> None:
+def _round_trip_error(brdf, fields: dict, folder: str) -> float:
+    """E (:mod:`brdf.tabulate.metrics`) of ``fields`` written and read back, against ``brdf``."""
+    import os
+
+    from brdf.tabulate import metrics
+
+    from .model import RGLBRDF
+
+    path = os.path.join(folder, "candidate.bsdf")
+    tensor.write(path, fields)
+    return float(metrics.projected_rmse(RGLBRDF(path), brdf, n=NDF_CHOICE_PAIRS, seed=NDF_CHOICE_SEED))
+
+
+def write(brdf, path, max_error: float | None = None, **options) -> float:
     """Write ``brdf`` (a BRDF, or a spec) as a ``.bsdf`` file at ``path``, atomically;
-    ``options`` those of :func:`tables`."""
+    ``options`` those of :func:`tables`. Returns the file's E against ``brdf`` measured on
+    :data:`NDF_CHOICE_PAIRS` pairs (also in its ``description``); ``ValueError`` (and no
+    file) when that E exceeds ``max_error`` (default :data:`MAX_WRITE_ERROR`).
+
+    Without an ``ndf`` option the NDF is chosen by that measurement: the power iteration's,
+    and where its E exceeds :data:`NDF_CHOICE_ERROR`, the uniform one if that is lower."""
+    import tempfile
+
     if not hasattr(brdf, "eval"):
         from brdf import models
 
         brdf = models.from_spec(brdf)
-    tensor.write(path, tables(brdf, **options))
+    with tempfile.TemporaryDirectory(prefix="brdf-rgl-") as folder:
+        if "ndf" in options:
+            fields = tables(brdf, **options)
+            error = _round_trip_error(brdf, fields, folder)
+        else:
+            fields = tables(brdf, ndf="retro", **options)
+            error = _round_trip_error(brdf, fields, folder)
+            if not error <= NDF_CHOICE_ERROR:
+                other = tables(brdf, ndf="uniform", **options)
+                other_error = _round_trip_error(brdf, other, folder)
+                if other_error < error or not np.isfinite(error):
+                    fields, error = other, other_error
+    max_error = MAX_WRITE_ERROR if max_error is None else float(max_error)
+    if not error <= max_error:
+        raise ValueError(f"rgl: the RGL parameterization holds this source with error E {100 * error:.3g} % "
+                         f"(on {NDF_CHOICE_PAIRS} pairs), over {100 * max_error:g} %: no file written "
+                         f"(sharp grazing peaks and mixed diffuse-specular models are its known limit; "
+                         f"docs/rgl-format.md)")
+    fields["description"] += f"; E {100 * error:.3g} % on {NDF_CHOICE_PAIRS} pairs (brdf.tabulate.metrics)"
+    tensor.write(path, fields)
+    return error
