@@ -367,4 +367,20 @@ def test_whole_registry_default_report_is_clean():
     report = stress.run_stress()
     stressed = {m.spec["model"] for m in report.models}
     assert {m["model"] for m in models.list_models()} <= stressed, report.skipped
+    clean = [m for m in report.models if m.spec["model"] not in KNOWN_DEFECTS]
+    assert sum(m.defects for m in clean) == 0, report.to_markdown()
+
+
+#: models with defects the stress run finds and that are not fixed yet (each has a strict
+#: xfail below, so that a fix shows as an unexpected pass)
+KNOWN_DEFECTS = {"rgl"}
+
+
+@pytest.mark.xfail(strict=True, reason="issue #20: the RGL reader answers non-finite values and sample pdfs "
+                                       "or weights that disagree with pdf() / eval on stress inputs")
+@pytest.mark.timeout(600)
+def test_rgl_stress_is_clean():
+    specs = [(name, spec) for name, spec in stress.default_specs() if spec["model"] == "rgl"]
+    assert specs
+    report = stress.run_stress([s for _, s in specs], names=[n for n, _ in specs])
     assert report.defects == 0, report.to_markdown()

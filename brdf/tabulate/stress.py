@@ -664,6 +664,14 @@ def _builds(spec: dict) -> bool:
 
 
 _ONNX_PLACEHOLDER = "onnx-export-of-nbrdf:"
+#: an RGL file written by brdf.tabulate.rgl.write from the named source of _RGL_SOURCES, at
+#: small resolutions (its round-trip error is not what the stress run checks)
+_RGL_PLACEHOLDER = "rgl-file-of:"
+_RGL_SOURCES = {
+    "ggx-cu": {"model": "microfacet", "distribution": "ggx", "alpha": 0.3, "ior": "Cu"},
+    "ggx-aniso": {"model": "microfacet", "distribution": "ggx", "alpha_u": 0.1, "alpha_v": 0.4, "ior": "Cu"},
+}
+_RGL_RES = dict(theta_i=6, ndf_res=32, vndf_res=24, res=12, max_error=1.0)
 _GGX = {"model": "microfacet", "distribution": "ggx", "alpha": 0.3, "eta": 1.5, "k": 0.0}
 #: the representations built in this layer, by model name: (label, spec) each
 REPRESENTATIONS = {
@@ -683,6 +691,8 @@ REPRESENTATIONS = {
     "nbrdf": tuple((x, {"model": "nbrdf", "material": x}) for x in NBRDF_MATERIALS),
     # the shipped chrome fit exported to ONNX (the path is replaced by a temporary file)
     "neural": (("onnx-chrome", {"model": "neural", "path": _ONNX_PLACEHOLDER + "chrome"}),),
+    # RGL .bsdf files, isotropic and anisotropic (the paths are replaced by temporary files)
+    "rgl": tuple((x, {"model": "rgl", "path": _RGL_PLACEHOLDER + x}) for x in _RGL_SOURCES),
     # the chooser resolves to one of the representations above (or the exact model); a
     # small budget search: the corners of its parameters would be searches of bakes and fits
     "auto": (("ggx-0.3", {"model": "auto", "source": _GGX, "max_error": 0.05, "pairs": 4096}),),
@@ -708,6 +718,14 @@ def default_specs() -> list[tuple[str, dict]]:
 
 def _resolve_placeholder(spec: dict, folder: str) -> dict:
     path = spec.get("path")
+    if isinstance(path, str) and path.startswith(_RGL_PLACEHOLDER):
+        from .rgl import write
+
+        name = path[len(_RGL_PLACEHOLDER):]
+        out = os.path.join(folder, f"{name}.bsdf")
+        if not os.path.exists(out):
+            write.write(_RGL_SOURCES[name], out, **_RGL_RES)
+        return {**spec, "path": out}
     if not (isinstance(path, str) and path.startswith(_ONNX_PLACEHOLDER)):
         return spec
     from .neural import nbrdf, onnx_export

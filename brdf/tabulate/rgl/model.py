@@ -325,6 +325,10 @@ def _sample_all(t, wo, u, wi, pdf, weight, parallel):
 class RGLBRDF(BRDF):
     """A ``.bsdf`` file of the RGL material format (see the module docstring).
 
+    Not reciprocal (``reciprocal = False``): the format tabulates f per view direction and
+    interpolates between view nodes and warped coordinates, which is not symmetric in the
+    two directions (the stress report shows its reciprocity error, not counted).
+
     Parameters
     ----------
     path : str or path-like
@@ -339,6 +343,8 @@ class RGLBRDF(BRDF):
     ``spectral`` (whether the file holds spectra), ``wavelengths`` (the output wavelengths or
     None), ``channels``.
     """
+
+    reciprocal = False
 
     energy_conserving = False  # measured data: not guaranteed
 
